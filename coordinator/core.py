@@ -1,0 +1,38 @@
+"""The coordinator's step logic, free of I/O: states in, targets out.
+
+It knows only the Mission (team, ranges, optimizer settings, free area),
+never the map: J and feasibility come from the polygons the robots report.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+import numpy as np
+
+from coordinator.optimizer import Feasibility, Optimizer, make_optimizer
+from swarm.geometry import coverage
+from swarm.scenario import Mission
+from transport.messages import RobotState, Targets
+
+__all__ = ["CoordinatorCore"]
+
+
+class CoordinatorCore:
+    def __init__(self, mission: Mission, optimizer: Optimizer | None = None) -> None:
+        self.mission = mission
+        self.ids = tuple(r.id for r in mission.robots)
+        self.optimizer = optimizer or make_optimizer(mission)
+        self.iterations = mission.optimizer.iterations
+        self.J: list[float] = []
+
+    def step(self, k: int, states: Mapping[str, RobotState], *, t_ns: int = 0) -> Targets:
+        """One CAO step from every robot's state for step k."""
+        ordered = [states[rid] for rid in self.ids]
+        x = np.array([s.pose for s in ordered], dtype=float)  # (M, 2) metres
+        polygons = [s.polygon for s in ordered]
+        J = coverage(polygons, self.mission.free_area)
+        self.optimizer.observe(k, x, J)
+        x_next = self.optimizer.propose(k, x, Feasibility(polygons, self.mission.radius))
+        self.J.append(J)
+        return Targets(step=k, robot_ids=self.ids, targets=x_next, J=J, final=k + 1 >= self.iterations, t_ns=t_ns)

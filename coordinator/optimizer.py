@@ -1,0 +1,107 @@
+"""The optimizer plug-in seam: a Protocol, a feasibility oracle and a registry.
+
+An optimizer is pure and deterministic: it is told what was measured
+(``observe``) and asked where to go next (``propose``), with every random draw
+taken from :func:`swarm.rng.stream`. It never touches I/O, so the same object
+runs inside the coordinator, inside a robot agent (the distributed variant),
+in the single-process simulator, and in ``swarm replay --check``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+import shapely
+from shapely.geometry import Polygon
+
+from swarm.geometry import as_polygon
+from swarm.scenario import Mission
+
+__all__ = ["Optimizer", "Feasibility", "register", "make_optimizer", "OPTIMIZERS"]
+
+
+class Feasibility:
+    """Which candidate configurations are safe, judged only from what robots sensed.
+
+    A candidate position for robot i is feasible if it lies inside robot i's
+    current visibility polygon shrunk by the body radius (so the straight path
+    there is free and its surroundings were seen), and no two robots of a
+    candidate are closer than twice the radius.
+
+    polygons: one (n, 2) vertex array per robot, metres; radius: metres.
+    """
+
+    def __init__(self, polygons: Sequence[np.ndarray], radius: float) -> None:
+        self.radius = radius
+        self._safe: list[Polygon] = []
+        for verts in polygons:
+            poly = as_polygon(verts)
+            if not poly.is_valid:
+                poly = shapely.make_valid(poly)
+            safe = poly.buffer(-radius, quad_segs=4) if not poly.is_empty else poly
+            shapely.prepare(safe)
+            self._safe.append(safe)
+
+    def robot_ok(self, i: int, points: np.ndarray) -> np.ndarray:
+        """(n,) bool: which of ``points`` ((n, 2) metres) robot i may move to."""
+        safe = self._safe[i]
+        if safe.is_empty:
+            return np.zeros(len(points), dtype=bool)
+        return np.asarray(shapely.contains_xy(safe, points[:, 0], points[:, 1]), dtype=bool)
+
+    def __call__(self, candidates: np.ndarray) -> np.ndarray:
+        """(N,) bool for candidates of shape (N, M, 2), metres."""
+        n, m, _ = candidates.shape
+        ok = np.ones(n, dtype=bool)
+        for i in range(m):
+            ok &= self.robot_ok(i, candidates[:, i])
+        if m > 1:
+            diff = candidates[:, :, None, :] - candidates[:, None, :, :]
+            d2 = np.einsum("nijk,nijk->nij", diff, diff)
+            iu = np.triu_indices(m, k=1)
+            ok &= np.all(d2[:, iu[0], iu[1]] >= (2.0 * self.radius) ** 2, axis=1)
+        return ok
+
+
+@runtime_checkable
+class Optimizer(Protocol):
+    """A coverage controller.
+
+    positions: (M, 2) metres, in the team order given by the Mission.
+    """
+
+    name: str
+
+    def observe(self, step: int, positions: np.ndarray, J: float) -> None:
+        """Record the coverage J measured at ``positions`` at ``step``."""
+
+    def propose(self, step: int, positions: np.ndarray, feasible: Feasibility) -> np.ndarray:
+        """The (M, 2) positions to move to after ``step``."""
+        ...
+
+
+OPTIMIZERS: dict[str, Callable[[Mission], Optimizer]] = {}
+
+
+def register(name: str) -> Callable[[Callable[[Mission], Optimizer]], Callable[[Mission], Optimizer]]:
+    """Class decorator adding an optimizer factory to the registry under ``name``."""
+
+    def deco(factory: Callable[[Mission], Optimizer]) -> Callable[[Mission], Optimizer]:
+        OPTIMIZERS[name] = factory
+        return factory
+
+    return deco
+
+
+def make_optimizer(mission: Mission, name: str | None = None) -> Optimizer:
+    """The optimizer called ``name`` (default: the mission's algorithm)."""
+    import coordinator.cao  # noqa: F401  (registration side effects)
+    import coordinator.hybrid  # noqa: F401
+    import coordinator.spsa  # noqa: F401
+
+    key = name or mission.optimizer.algorithm
+    if key not in OPTIMIZERS:
+        raise KeyError(f"unknown optimizer {key!r}; known: {', '.join(sorted(OPTIMIZERS))}")
+    return OPTIMIZERS[key](mission)
