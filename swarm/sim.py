@@ -61,7 +61,7 @@ class SimResult:
     def write(self, out_dir: Path) -> Path:
         out_dir.mkdir(parents=True, exist_ok=True)
         path = out_dir / "summary.json"
-        path.write_text(json.dumps(self.summary(), indent=1))
+        path.write_text(json.dumps(self.summary()))
         return path
 
 

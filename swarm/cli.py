@@ -1,0 +1,195 @@
+"""The ``swarm`` console script: thin argparse layers over typed ``main`` functions.
+
+Every user error is a :class:`SwarmError`; it is printed as one clear message
+and the process exits with status 2 (never a traceback).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from swarm.errors import ScenarioError, SwarmError
+from swarm.scenario import ALGORITHMS, Scenario, builtin_names, load_scenario
+
+__all__ = ["main", "sim_main", "coverage_main", "parse_positions", "Progress"]
+
+DEFAULT_SCENARIO = "obstacles5"
+
+
+class Progress:
+    """Iteration / J progress on stderr: one rewritten line on a terminal, a line every 10% otherwise."""
+
+    def __init__(self, label: str, *, stream: object = None, enabled: bool = True) -> None:
+        self.label = label
+        self.stream = stream or sys.stderr
+        self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
+        self.enabled = enabled
+        self.t0 = time.perf_counter()
+        self._last = -1.0
+
+    def __call__(self, k: int, total: int, J: float, extra: str = "") -> None:
+        if not self.enabled:
+            return
+        done = k + 1 == total
+        now = time.perf_counter()
+        if self.tty:
+            if now - self._last < 0.1 and not done:
+                return
+            self._last = now
+            end = "\n" if done else ""
+            print(f"\r{self.label}: step {k + 1}/{total}  J={J:.4f}{extra}  {now - self.t0:.1f}s   ", end=end, file=self.stream, flush=True)  # type: ignore[call-overload]
+        elif done or (k + 1) % max(1, total // 10) == 0:
+            print(f"{self.label}: step {k + 1}/{total}  J={J:.4f}{extra}  {now - self.t0:.1f}s", file=self.stream, flush=True)  # type: ignore[call-overload]
+
+
+def default_out_dir(scenario: Scenario) -> Path:
+    return Path("runs") / f"{scenario.name}-{time.strftime('%Y%m%d-%H%M%S')}"
+
+
+def _scenario_with_overrides(ref: str, algorithm: str | None, iterations: int | None, seed: int | None) -> Scenario:
+    return load_scenario(ref).replace(algorithm=algorithm, iterations=iterations, seed=seed)
+
+
+def sim_main(
+    scenario: str = DEFAULT_SCENARIO,
+    *,
+    algorithm: str | None = None,
+    iterations: int | None = None,
+    seed: int | None = None,
+    out: Path | None = None,
+    quiet: bool = False,
+) -> dict[str, object]:
+    """``swarm sim``: run the loop in one process and write ``out/summary.json``."""
+    from swarm.sim import simulate
+
+    sc = _scenario_with_overrides(scenario, algorithm, iterations, seed)
+    out = out or default_out_dir(sc)
+    result = simulate(sc, progress=Progress(f"sim {sc.name} ({sc.optimizer.algorithm}, seed {sc.seed})", enabled=not quiet))
+    path = result.write(out)
+    if not quiet:
+        print(f"J: first {result.J[0]:.4f}  best {max(result.J):.4f}  last {result.J[-1]:.4f}  ({result.loop_s:.2f} s loop)")
+        print(f"wrote {path}")
+    return result.summary()
+
+
+def parse_positions(text: str, m: int) -> np.ndarray:
+    """``"x,y;x,y;..."`` as an (m, 2) array; raises ScenarioError naming the bad part."""
+    parts = [p for p in text.split(";") if p.strip()]
+    if len(parts) != m:
+        raise ScenarioError("--positions", [f"expected {m} positions (one per robot), got {len(parts)}"])
+    pts = []
+    for i, part in enumerate(parts):
+        xy = part.split(",")
+        try:
+            if len(xy) != 2:
+                raise ValueError
+            x, y = float(xy[0]), float(xy[1])
+        except ValueError:
+            raise ScenarioError("--positions", [f"position {i + 1}: expected 'x,y', got {part.strip()!r}"]) from None
+        if not (np.isfinite(x) and np.isfinite(y)):
+            raise ScenarioError("--positions", [f"position {i + 1}: not finite: {part.strip()!r}"])
+        pts.append((x, y))
+    return np.array(pts)
+
+
+def coverage_main(scenario: str, *, positions: str | None = None) -> dict[str, float]:
+    """``swarm coverage``: noiseless J of a configuration (default: the starts)."""
+    from swarm.sim import true_coverage
+
+    sc = load_scenario(scenario)
+    world = sc.world()
+    x = parse_positions(positions, len(sc.robots)) if positions else sc.starts
+    return {"J": true_coverage(world, x, sc.ranges), "free_area": world.area}
+
+
+def scenarios_main() -> list[dict[str, object]]:
+    rows = []
+    for name in builtin_names():
+        sc = load_scenario(name)
+        rows.append(
+            {
+                "name": name,
+                "robots": len(sc.robots),
+                "ranges": sorted({r.range for r in sc.robots}),
+                "obstacles": len(sc.obstacles),
+                "free_area": round(sc.world().area, 2),
+            }
+        )
+    return rows
+
+
+# --- argparse ---------------------------------------------------------------------
+
+
+def _add_run_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("scenario", nargs="?", default=DEFAULT_SCENARIO, help=f"built-in name or TOML path (default: {DEFAULT_SCENARIO})")
+    p.add_argument("--algorithm", choices=ALGORITHMS, help="override [optimizer].algorithm")
+    p.add_argument("--iterations", type=int, help="override [optimizer].iterations")
+    p.add_argument("--seed", type=int, help="override the scenario seed")
+    p.add_argument("--out", type=Path, help="output directory (default: runs/<scenario>-<time>)")
+    p.add_argument("--quiet", action="store_true", help="no progress output")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="swarm", description="Cooperative visual coverage with a robot swarm (CAO / SPSA).")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    p = sub.add_parser("sim", help="run the whole loop in one process")
+    _add_run_options(p)
+
+    p = sub.add_parser("scenarios", help="list the built-in scenarios")
+    p.add_argument("--json", action="store_true", help="print JSON")
+
+    p = sub.add_parser("coverage", help="print the noiseless J of a configuration as JSON")
+    p.add_argument("scenario", help="built-in name or TOML path")
+    p.add_argument("--positions", help='"x,y;x,y;..." one per robot, metres (default: the starts)')
+
+    from swarm import launcher_cli
+
+    launcher_cli.add_parsers(sub)
+    return parser
+
+
+def _dispatch(args: argparse.Namespace) -> int:
+    if args.command == "sim":
+        sim_main(args.scenario, algorithm=args.algorithm, iterations=args.iterations, seed=args.seed, out=args.out, quiet=args.quiet)
+        return 0
+    if args.command == "scenarios":
+        rows = scenarios_main()
+        if args.json:
+            print(json.dumps(rows, indent=1))
+        else:
+            print(f"{'name':<15}{'robots':>7}  {'ranges (m)':<18}{'obstacles':>10}{'free area (m^2)':>17}")
+            for r in rows:
+                print(f"{r['name']:<15}{r['robots']:>7}  {str(r['ranges']):<18}{r['obstacles']:>10}{r['free_area']:>17}")
+        return 0
+    if args.command == "coverage":
+        print(json.dumps(coverage_main(args.scenario, positions=args.positions)))
+        return 0
+    from swarm import launcher_cli
+
+    return launcher_cli.dispatch(args)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return _dispatch(args)
+    except SwarmError as exc:
+        print(f"swarm {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"swarm {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
