@@ -233,14 +233,19 @@ def _polygon(v: object, where: str, out: _Problems) -> np.ndarray | None:
     if len(arr) > 1 and np.allclose(arr[0], arr[-1]):
         arr = arr[:-1]  # tolerate an explicitly closed ring
     if len(arr) < 3:
-        out.add(where, f"a polygon needs at least 3 vertices, got {len(arr)}")
+        out.add(where, f"a polygon needs at least 3 vertices, got {len(arr)}: {_fmt_polygon(arr)}")
         return None
     poly = Polygon(arr)
-    if poly.area <= 1e-12:
-        out.add(where, "degenerate polygon (zero area: collinear or repeated vertices)")
+    # Collinearity, not area, marks a degenerate polygon: a bow-tie's two lobes
+    # cancel to zero signed area too, and must be reported as self-intersecting.
+    if np.linalg.matrix_rank(arr - arr[0]) < 2:
+        out.add(where, f"degenerate polygon {_fmt_polygon(arr)} (zero area: collinear or repeated vertices)")
         return None
     if not poly.is_valid:
-        out.add(where, f"invalid polygon ({explain_validity(poly)}); it must be simple, not self-intersecting")
+        out.add(where, f"invalid polygon {_fmt_polygon(arr)} ({explain_validity(poly)}); it must be simple, not self-intersecting")
+        return None
+    if poly.area <= 1e-12:
+        out.add(where, f"degenerate polygon {_fmt_polygon(arr)} (zero area)")
         return None
     return arr
 
@@ -304,7 +309,7 @@ def parse_scenario(text: str, *, source: str = "<memory>", default_name: str = "
                 if poly is not None:
                     obstacles.append(poly)
                     if boundary is not None and not Polygon(boundary).buffer(1e-9).contains(Polygon(poly)):
-                        out.add(f"environment.obstacles[{i}]", "lies (partly) outside the boundary")
+                        out.add(f"environment.obstacles[{i}]", f"{_fmt_polygon(poly)} lies (partly) outside the boundary")
 
     sensor = _section(doc, "sensor", SensorSettings, out)
     optimizer = _section(doc, "optimizer", OptimizerSettings, out)
@@ -452,3 +457,9 @@ def _robots(v: object, out: _Problems) -> list[RobotSpec]:
 
 def _fmt(values: Sequence[float]) -> str:
     return "[" + ", ".join(f"{v:g}" for v in values) + "]"
+
+
+def _fmt_polygon(arr: np.ndarray, limit: int = 8) -> str:
+    shown = ", ".join(_fmt(p) for p in arr[:limit])
+    more = f", ... ({len(arr)} vertices)" if len(arr) > limit else ""
+    return f"[{shown}{more}]"

@@ -32,6 +32,7 @@ __all__ = [
     "EVENT_KINDS",
     "decode",
     "MESSAGE_TYPES",
+    "JSON_SCHEMAS",
 ]
 
 SCHEMA_VERSION = 1
@@ -311,3 +312,53 @@ def decode(data: bytes) -> RobotState | Targets | Event:
     if kind not in MESSAGE_TYPES:
         raise ProtocolError("wrong_type", f"unknown message type {kind!r}")
     return MESSAGE_TYPES[kind].from_msgpack(data)
+
+
+def _schema(title: str, props: dict[str, Any]) -> dict[str, Any]:
+    base = {"v": {"type": "integer", "const": SCHEMA_VERSION}, "type": {"type": "string"}}
+    return {
+        "$schema": "https://json-schema.org/draft/2020-12/schema",
+        "title": title,
+        "type": "object",
+        "properties": {**base, **props},
+        "required": sorted({*base, *props}),
+    }
+
+
+_FLAT = {"type": "array", "items": {"type": "number"}, "description": "flat [x0, y0, x1, y1, ...], metres"}
+
+#: JSON Schemas (draft 2020-12) of the msgpack maps, registered in MCAP per channel.
+JSON_SCHEMAS: dict[str, dict[str, Any]] = {
+    RobotState.TYPE: _schema(
+        "swarm.RobotState",
+        {
+            "robot_id": {"type": "string"},
+            "step": {"type": "integer"},
+            "pose": {"type": "array", "items": {"type": "number"}, "minItems": 2, "maxItems": 2},
+            "polygon": _FLAT,
+            "t_ns": {"type": "integer"},
+        },
+    ),
+    Targets.TYPE: _schema(
+        "swarm.Targets",
+        {
+            "step": {"type": "integer"},
+            "robot_ids": {"type": "array", "items": {"type": "string"}},
+            "targets": _FLAT,
+            "J": {"type": "number"},
+            "final": {"type": "boolean"},
+            "t_ns": {"type": "integer"},
+        },
+    ),
+    Event.TYPE: _schema(
+        "swarm.Event",
+        {
+            "kind": {"type": "string", "enum": list(EVENT_KINDS)},
+            "source": {"type": "string"},
+            "robot_id": {"type": "string"},
+            "step": {"type": "integer"},
+            "detail": {"type": "string"},
+            "t_ns": {"type": "integer"},
+        },
+    ),
+}

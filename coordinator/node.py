@@ -1,0 +1,138 @@
+"""The coordinator process loop: gather step k from every robot, decide, broadcast.
+
+Lockstep keyed by step number. States are validated on decode and filed under
+their step; a state for a step already decided is late, a second state for
+the same (robot, step) is a duplicate, a state from a robot outside the team
+is unknown: all are dropped and counted, never mixed into a step.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import defaultdict
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+from coordinator.core import CoordinatorCore
+from swarm.clock import Clock, SystemClock
+from swarm.errors import ProtocolError, SwarmError
+from transport import keys
+from transport.bus import Bus
+from transport.inbox import Drops, Inbox
+from transport.messages import Event, RobotState
+from transport.presence import wait_for_roles
+
+__all__ = ["CoordinatorNode", "StepTimeout"]
+
+
+class StepTimeout(SwarmError):
+    """Some robots sent no state for a step within the step timeout."""
+
+
+@dataclass
+class _Stats:
+    drops: Drops = field(default_factory=Drops)
+    steps: int = 0
+
+
+class CoordinatorNode:
+    def __init__(
+        self,
+        core: CoordinatorCore,
+        bus: Bus,
+        *,
+        run: str,
+        wait_for: Sequence[str] = (),
+        startup_timeout: float = 60.0,
+        step_timeout: float = 30.0,
+        clock: Clock | None = None,
+    ) -> None:
+        self.core = core
+        self.bus = bus
+        self.run_id = run
+        self.wait_for = tuple(wait_for)
+        self.startup_timeout = startup_timeout
+        self.step_timeout = step_timeout
+        self.clock = clock or SystemClock()
+        self.team = set(core.ids)
+        self.inbox = Inbox()
+        self.stats = _Stats()
+        self._states: dict[int, dict[str, RobotState]] = defaultdict(dict)
+        self._ready: set[str] = set()
+        self._decided = -1  # last step whose targets were published
+
+    def _event(self, kind: str, step: int = -1, detail: str = "", robot_id: str = "") -> None:
+        ev = Event(kind=kind, source="coordinator", robot_id=robot_id, step=step, detail=detail, t_ns=self.clock.now_ns())
+        self.bus.publish(keys.event(self.run_id, "coordinator"), ev.to_msgpack())
+
+    def _file(self, kind: str, key: str, payload: bytes) -> None:
+        """File one incoming message: a state under its step, or a ready event."""
+        if kind == "event":
+            try:
+                ev = Event.from_msgpack(payload)
+            except ProtocolError as exc:
+                self.stats.drops[f"malformed:{exc.reason}"] += 1
+                return
+            if ev.kind == "ready" and ev.source in self.team:
+                self._ready.add(ev.source)
+            return
+        try:
+            st = RobotState.from_msgpack(payload)
+        except ProtocolError as exc:
+            self.stats.drops[f"malformed:{exc.reason}"] += 1
+            return
+        if st.robot_id not in self.team or keys.parse_robot_state(key) != st.robot_id:
+            self.stats.drops["unknown_robot" if st.robot_id not in self.team else "spoofed_key"] += 1
+            return
+        if st.step <= self._decided:
+            self.stats.drops["late"] += 1
+            return
+        if st.robot_id in self._states[st.step]:
+            self.stats.drops["duplicate"] += 1
+            return
+        self._states[st.step][st.robot_id] = st
+
+    def _pump(self, deadline: float) -> bool:
+        """Handle one inbox item; False once the deadline has passed."""
+        item = self.inbox.get(deadline - time.monotonic())
+        if item is None:
+            return time.monotonic() < deadline
+        kind, (key, payload) = item
+        self._file(kind, key, payload)
+        return True
+
+    def run(self) -> list[float]:
+        """Run every iteration; returns the J sequence."""
+        subs = [
+            self.bus.subscribe(keys.robot_states(self.run_id), self.inbox.callback("state")),
+            self.bus.subscribe(keys.events(self.run_id), self.inbox.callback("event")),
+        ]
+        token = self.bus.declare_token(keys.alive(self.run_id, "coordinator"))
+        try:
+            wait_for_roles(self.bus, self.run_id, self.wait_for, self.startup_timeout, who="coordinator")
+            deadline = time.monotonic() + self.startup_timeout
+            while self._ready != self.team:
+                if not self._pump(deadline):
+                    missing = ", ".join(sorted(self.team - self._ready))
+                    raise SwarmError(f"coordinator: robots {missing} not ready within {self.startup_timeout:g} s")
+            self._event("ready", detail=f"team of {len(self.team)} ready")
+            for k in range(self.core.iterations):
+                deadline = time.monotonic() + self.step_timeout
+                while len(self._states[k]) < len(self.team):
+                    if not self._pump(deadline):
+                        missing = ", ".join(sorted(self.team - set(self._states[k])))
+                        raise StepTimeout(f"coordinator: no state from {missing} for step {k} within {self.step_timeout:g} s")
+                targets = self.core.step(k, self._states.pop(k), t_ns=self.clock.now_ns())
+                self._decided = k
+                self.bus.publish(keys.targets(self.run_id), targets.to_msgpack())
+                self.stats.steps = k + 1
+            drops = ", ".join(f"{r}={n}" for r, n in sorted(self.stats.drops.items())) or "none"
+            self._event("done", step=self.core.iterations - 1, detail=f"dropped: {drops}")
+            return self.core.J
+        except SwarmError as exc:
+            self._event("error", step=self._decided + 1, detail=str(exc))
+            raise
+        finally:
+            for s in subs:
+                s.close()
+            token.close()

@@ -1,0 +1,206 @@
+"""``swarm record``: write every sample on a run's key space to one MCAP file.
+
+One channel per key expression, message encoding ``msgpack``, a ``jsonschema``
+schema per message type (chosen by key: robot states, targets, events); log
+time is the receive time and publish time the sender's ``t_ns`` when the
+message decodes (the receive time otherwise; undecodable bytes are still
+recorded raw, on their channel). Liveliness changes are recorded too, on
+``swarm/<run>/alive/...`` channels. Chunks are small (64 KiB) so a recorder
+killed mid-run loses at most about a second of traffic.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import threading
+import time
+from collections.abc import Mapping
+from pathlib import Path
+from typing import IO, Any
+
+import msgpack
+from mcap.writer import CompressionType, Writer
+
+from swarm.clock import Clock, SystemClock
+from swarm.errors import ProtocolError
+from transport import keys
+from transport.bus import Bus
+from transport.inbox import Inbox
+from transport.messages import JSON_SCHEMAS, Event, decode
+
+__all__ = ["Recorder", "schema_for_key", "PROFILE", "LIVELINESS_SCHEMA"]
+
+PROFILE = "swarm-coverage"
+CHUNK_SIZE = 64 * 1024
+LIVELINESS_SCHEMA = {
+    "$schema": "https://json-schema.org/draft/2020-12/schema",
+    "title": "swarm.Liveliness",
+    "type": "object",
+    "properties": {"alive": {"type": "boolean"}, "t_ns": {"type": "integer"}},
+    "required": ["alive", "t_ns"],
+}
+
+
+def schema_for_key(key: str) -> str:
+    """Which message type a key carries: robot_state, targets, event, liveliness or raw."""
+    parts = key.split("/")
+    if keys.parse_robot_state(key):
+        return "robot_state"
+    if len(parts) == 4 and parts[2:] == ["coordinator", "targets"]:
+        return "targets"
+    if len(parts) == 4 and parts[2] == "event":
+        return "event"
+    if keys.parse_alive(key):
+        return "liveliness"
+    return "raw"
+
+
+class Recorder:
+    """Records one run; ``run()`` until ``stop()``, SIGINT, or the run is done."""
+
+    def __init__(
+        self,
+        bus: Bus,
+        path: Path,
+        *,
+        run: str,
+        metadata: Mapping[str, Mapping[str, str]] | None = None,
+        until_done: int | None = None,
+        clock: Clock | None = None,
+    ) -> None:
+        self.bus = bus
+        self.path = Path(path)
+        self.run_id = run
+        self.metadata = metadata or {}
+        self.until_done = until_done  # stop after the coordinator's and this many robots' done events
+        self.clock = clock or SystemClock()
+        self.inbox = Inbox()
+        self.count = 0
+        self.per_channel: dict[str, int] = {}
+        self._stop = threading.Event()
+        self._channels: dict[str, int] = {}
+        self._schemas: dict[str, int] = {}
+        self._file: IO[bytes] | None = None
+        self._writer: Writer | None = None
+        self._lock = threading.Lock()  # the mcap Writer is not thread-safe
+
+    def stop(self) -> None:
+        self._stop.set()
+
+    def _channel(self, key: str) -> int:
+        cid = self._channels.get(key)
+        if cid is None:
+            assert self._writer is not None
+            kind = schema_for_key(key)
+            if kind not in self._schemas:
+                if kind == "raw":
+                    self._schemas[kind] = 0  # schemaless
+                else:
+                    schema = LIVELINESS_SCHEMA if kind == "liveliness" else JSON_SCHEMAS[kind]
+                    self._schemas[kind] = self._writer.register_schema(schema["title"], "jsonschema", json.dumps(schema).encode())
+            cid = self._writer.register_channel(key, "msgpack", self._schemas[kind], {"type": kind})
+            self._channels[key] = cid
+        return cid
+
+    def _write(self, key: str, payload: bytes, recv_ns: int) -> None:
+        publish_ns = recv_ns
+        try:
+            publish_ns = int(getattr(decode(payload), "t_ns", recv_ns)) or recv_ns
+        except ProtocolError:
+            pass
+        assert self._writer is not None
+        with self._lock:
+            self._writer.add_message(self._channel(key), log_time=recv_ns, data=payload, publish_time=publish_ns, sequence=self.count)
+        self.count += 1
+        self.per_channel[key] = self.per_channel.get(key, 0) + 1
+
+    def run(self, *, ready: bool = True) -> int:
+        """Record until stopped; returns the number of messages written."""
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._file = open(self.path, "wb")
+        self._writer = Writer(self._file, chunk_size=CHUNK_SIZE, compression=CompressionType.ZSTD)
+        self._writer.start(profile=PROFILE, library="swarm-coverage recorder")
+        for name, data in self.metadata.items():
+            self._writer.add_metadata(name, dict(data))
+        subs = [
+            self.bus.subscribe(keys.run_space(self.run_id), lambda k, p: self.inbox.put("msg", (k, p, self.clock.now_ns()))),
+            self.bus.watch_tokens(keys.alive_all(self.run_id), lambda k, up: self.inbox.put("alive", (k, up, self.clock.now_ns()))),
+        ]
+        token = self.bus.declare_token(keys.alive(self.run_id, "recorder"))
+        done_robots: set[str] = set()
+        coordinator_done = False
+        old = _install_sigterm()
+        try:
+            self.bus.publish(
+                keys.event(self.run_id, "recorder"),
+                Event(kind="ready", source="recorder", detail=str(self.path), t_ns=self.clock.now_ns()).to_msgpack(),
+            )
+            while not self._stop.is_set():
+                item = self.inbox.get(0.2)
+                if item is None:
+                    continue
+                kind, (key, value, recv_ns) = item
+                if kind == "alive":
+                    payload = msgpack.packb({"alive": bool(value), "t_ns": recv_ns})
+                    self._write(key, payload, recv_ns)
+                    continue
+                self._write(key, value, recv_ns)
+                if self.until_done is not None and schema_for_key(key) == "event":
+                    try:
+                        ev = decode(value)
+                    except ProtocolError:
+                        continue
+                    if isinstance(ev, Event) and ev.kind in ("done", "error"):
+                        if ev.source == "coordinator":
+                            coordinator_done = True
+                            if ev.kind == "error":
+                                break
+                        elif ev.source != "recorder":
+                            done_robots.add(ev.source)
+                    if coordinator_done and len(done_robots) >= self.until_done:
+                        break
+        except KeyboardInterrupt:
+            pass
+        finally:
+            if threading.current_thread() is threading.main_thread():
+                signal.signal(signal.SIGTERM, old)
+            for s in subs:
+                s.close()
+            token.close()
+            # Whatever already arrived is written before the file is closed.
+            while (item := self.inbox.get(0.0)) is not None:
+                kind, (key, value, recv_ns) = item
+                if kind == "msg":
+                    self._write(key, value, recv_ns)
+            with self._lock:
+                self._writer.finish()
+            self._file.close()
+        return self.count
+
+
+def _install_sigterm() -> Any:
+    # SIGTERM finishes the file like SIGINT does (only SIGKILL leaves it without a summary).
+    def on_term(signum: int, frame: object) -> None:
+        raise KeyboardInterrupt
+
+    if threading.current_thread() is threading.main_thread():
+        return signal.signal(signal.SIGTERM, on_term)
+    return signal.getsignal(signal.SIGTERM)
+
+
+def default_metadata(scenario_text: str, *, seed: int, command: list[str], extra: Mapping[str, str] | None = None) -> dict[str, dict[str, str]]:
+    from swarm import __version__
+
+    return {
+        "scenario": {"toml": scenario_text},
+        "run": {
+            "seed": str(seed),
+            "version": __version__,
+            "command": json.dumps(command),
+            "pid": str(os.getpid()),
+            "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+            **dict(extra or {}),
+        },
+    }

@@ -1,0 +1,145 @@
+"""The robot agent process loop: sense, publish, wait for the target, move, repeat.
+
+Lockstep by step number: the agent publishes its RobotState for step k and
+waits for the Targets of step k; targets for any other step are late or
+replayed and are dropped and counted, never acted on. The agent holds a
+liveliness token for as long as it runs.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from typing import Protocol
+
+import numpy as np
+
+from robot_agent.core import RobotCore
+from swarm.clock import Clock, SystemClock
+from swarm.errors import ProtocolError
+from transport import keys
+from transport.bus import Bus
+from transport.inbox import Drops, Inbox
+from transport.presence import wait_for_roles
+from transport.messages import Event, RobotState, Targets
+
+__all__ = ["RobotAgent", "LocalPlanner"]
+
+
+class LocalPlanner(Protocol):
+    """The hook for distributed CAO: a robot choosing its own target from its neighbours.
+
+    Called once per step with this robot's state and the states of the
+    neighbours heard within the communication radius for the same step;
+    returns this robot's next position ((2,) metres) or None to follow the
+    coordinator's target instead.
+    """
+
+    def plan(self, step: int, own: RobotState, neighbours: dict[str, RobotState]) -> np.ndarray | None: ...
+
+
+class RobotAgent:
+    def __init__(
+        self,
+        core: RobotCore,
+        bus: Bus,
+        *,
+        run: str,
+        wait_for: Sequence[str] = ("coordinator",),
+        startup_timeout: float = 60.0,
+        planner: LocalPlanner | None = None,
+        comm_radius: float = float("inf"),
+        neighbour_timeout: float = 2.0,
+        clock: Clock | None = None,
+    ) -> None:
+        self.core = core
+        self.bus = bus
+        self.run_id = run
+        self.id = core.robot_id
+        self.wait_for = tuple(wait_for)
+        self.startup_timeout = startup_timeout
+        self.planner = planner
+        self.comm_radius = comm_radius
+        self.neighbour_timeout = neighbour_timeout
+        self.clock = clock or SystemClock()
+        self.drops = Drops()
+        self.steps_done = 0
+        self.inbox = Inbox()
+
+    def _event(self, kind: str, step: int = -1, detail: str = "") -> None:
+        ev = Event(kind=kind, source=self.id, robot_id=self.id, step=step, detail=detail, t_ns=self.clock.now_ns())
+        self.bus.publish(keys.event(self.run_id, self.id), ev.to_msgpack())
+
+    def run(self) -> int:
+        """Run until the coordinator's final targets; returns the number of steps taken."""
+        subs = [self.bus.subscribe(keys.targets(self.run_id), self.inbox.callback("targets"))]
+        if self.planner is not None:
+            subs.append(self.bus.subscribe(keys.robot_states(self.run_id), self.inbox.callback("state")))
+        token = self.bus.declare_token(keys.alive(self.run_id, "robot", self.id))
+        try:
+            wait_for_roles(self.bus, self.run_id, self.wait_for, self.startup_timeout, who=f"robot {self.id}")
+            self._event("ready", detail=f"{len(self.wait_for)} peers seen")
+            k = 0
+            while True:
+                state = self.core.sense(k)
+                self.bus.publish(keys.robot_state(self.run_id, self.id), state.to_msgpack())
+                local = self._plan(k, state) if self.planner is not None else None
+                targets = self._await_targets(k)
+                self.steps_done = k + 1
+                if targets.final:
+                    self._event("done", step=k, detail=f"{k + 1} steps, {self.core.distance:.3f} m driven")
+                    return k + 1
+                if local is not None:
+                    self.core.act(Targets(step=k, robot_ids=(self.id,), targets=np.asarray(local)[None], J=targets.J))
+                else:
+                    self.core.act(targets)
+                k += 1
+        finally:
+            for s in subs:
+                s.close()
+            token.close()
+
+    def _await_targets(self, k: int) -> Targets:
+        while True:
+            item = self.inbox.get(3600.0)
+            if item is None:
+                continue
+            kind, (key, payload) = item
+            if kind != "targets":
+                continue  # neighbour states arriving after planning: not needed any more
+            try:
+                msg = Targets.from_msgpack(payload)
+            except ProtocolError as exc:
+                self.drops[f"malformed:{exc.reason}"] += 1
+                continue
+            if msg.step != k:
+                self.drops["late" if msg.step < k else "future"] += 1
+                continue
+            return msg
+
+    def _plan(self, k: int, own: RobotState) -> np.ndarray | None:
+        """Gather neighbours' states for step k (within comm radius), then ask the planner."""
+        assert self.planner is not None
+        neighbours: dict[str, RobotState] = {}
+        deadline = time.monotonic() + self.neighbour_timeout
+        held: list[tuple[str, object]] = []
+        while time.monotonic() < deadline:
+            item = self.inbox.get(deadline - time.monotonic())
+            if item is None:
+                break
+            kind, (key, payload) = item
+            if kind != "state":
+                held.append(item)
+                continue
+            try:
+                st = RobotState.from_msgpack(payload)
+            except ProtocolError as exc:
+                self.drops[f"malformed:{exc.reason}"] += 1
+                continue
+            if st.robot_id == self.id or st.step != k:
+                continue
+            if np.hypot(st.pose[0] - own.pose[0], st.pose[1] - own.pose[1]) <= self.comm_radius:
+                neighbours[st.robot_id] = st
+        for it in held:
+            self.inbox.put(*it)
+        return self.planner.plan(k, own, neighbours)

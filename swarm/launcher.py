@@ -1,0 +1,343 @@
+"""``swarm run``: start a recorder, a coordinator and one process per robot, then reap them.
+
+The launcher's own Zenoh session is the hub: it listens on
+``tcp/127.0.0.1:<port>``, every child listens on an ephemeral loopback port and
+connects to it, and the peers gossip into a full mesh. Children are started
+with ``[sys.executable, "-m", ...]`` (spawn, never fork after Zenoh is open),
+each in its own session so a terminal Ctrl-C reaches only the launcher, which
+then stops them all: SIGINT, a bounded wait, SIGTERM, then SIGKILL with a
+warning. No child outlives the launcher, on any path.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import secrets
+import signal
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import IO, Any
+
+import numpy as np
+
+from swarm.errors import SwarmError
+from swarm.scenario import Scenario
+from transport import keys
+from transport.inbox import Inbox
+from transport.messages import Event, ProtocolError, RobotState, Targets, decode
+from transport.zenoh_bus import ZenohBus, ZenohOptions
+
+__all__ = ["Launcher", "Child", "free_port", "summary_from_recording", "LaunchError"]
+
+
+class LaunchError(SwarmError):
+    """A child process failed to start, failed, or the run did not complete."""
+
+
+def free_port() -> int:
+    """A TCP port on 127.0.0.1 that nothing listens on right now."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+@dataclass
+class Child:
+    role: str
+    id: str
+    argv: list[str]
+    log_path: Path
+    proc: subprocess.Popen[bytes] | None = None
+    _log: IO[bytes] | None = None
+
+    @property
+    def pid(self) -> int:
+        return self.proc.pid if self.proc else -1
+
+    def start(self, env: dict[str, str]) -> None:
+        self.log_path.parent.mkdir(parents=True, exist_ok=True)
+        self._log = open(self.log_path, "wb")
+        self.proc = subprocess.Popen(
+            self.argv, stdin=subprocess.DEVNULL, stdout=self._log, stderr=subprocess.STDOUT, env=env, start_new_session=True
+        )
+
+    def alive(self) -> bool:
+        return self.proc is not None and self.proc.poll() is None
+
+    def tail(self, n: int = 15) -> str:
+        try:
+            lines = self.log_path.read_text(errors="replace").splitlines()
+        except OSError:
+            return ""
+        return "\n".join(f"    {line}" for line in lines[-n:])
+
+    def close_log(self) -> None:
+        if self._log:
+            self._log.close()
+            self._log = None
+
+
+def _signal_group(child: Child, sig: int) -> None:
+    if child.proc is None:
+        return
+    try:
+        os.killpg(child.proc.pid, sig)
+    except (ProcessLookupError, PermissionError):
+        pass
+
+
+def reap(children: Sequence[Child], *, grace: float = 5.0, warn: Callable[[str], None] | None = None) -> None:
+    """Stop every child still running: SIGINT, wait, SIGTERM, wait, SIGKILL (warned)."""
+    for sig, wait in ((signal.SIGINT, grace), (signal.SIGTERM, 2.0), (signal.SIGKILL, 2.0)):
+        running = [c for c in children if c.alive()]
+        if not running:
+            break
+        if sig == signal.SIGKILL and warn:
+            warn("killing " + ", ".join(f"{c.role} {c.id} (pid {c.pid})" for c in running) + " after SIGTERM was ignored")
+        for c in running:
+            _signal_group(c, sig)
+        deadline = time.monotonic() + wait
+        for c in running:
+            assert c.proc is not None
+            try:
+                c.proc.wait(timeout=max(0.0, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                pass
+    for c in children:
+        # Grandchildren in the same process group die with it.
+        _signal_group(c, signal.SIGKILL) if c.proc and c.proc.poll() is None else None
+        if c.proc is not None:
+            try:
+                c.proc.wait(timeout=1.0)
+            except subprocess.TimeoutExpired:
+                pass
+        c.close_log()
+
+
+@dataclass
+class Launcher:
+    """One multi-process run of a scenario. Use as a context manager or call ``run()``."""
+
+    scenario_ref: str
+    scenario: Scenario
+    out: Path
+    port: int = 0
+    run_id: str = ""
+    step_timeout: float = 30.0
+    startup_timeout: float = 60.0
+    zenoh_config: Path | None = None
+    progress: Callable[[int, int, float, str], None] | None = None
+    warn: Callable[[str], None] = field(default=lambda msg: print(f"swarm run: warning: {msg}", file=sys.stderr))
+    children: list[Child] = field(default_factory=list)
+    bus: ZenohBus | None = None
+    states: dict[str, RobotState] = field(default_factory=dict)  # latest state per robot, live
+    J: list[float] = field(default_factory=list)  # live, from the targets seen
+
+    def __post_init__(self) -> None:
+        self.port = self.port or free_port()
+        self.run_id = self.run_id or f"{keys_safe(self.scenario.name)}-{secrets.token_hex(3)}"
+        self.inbox = Inbox()
+        self.alive_robots: set[str] = set()
+
+    @property
+    def hub(self) -> str:
+        return f"tcp/127.0.0.1:{self.port}"
+
+    @property
+    def mcap_path(self) -> Path:
+        return self.out / "run.mcap"
+
+    def _common(self) -> list[str]:
+        sc = self.scenario
+        args = [
+            self.scenario_ref,
+            "--run-id", self.run_id,
+            "--connect", self.hub,
+            "--iterations", str(sc.optimizer.iterations),
+            "--seed", str(sc.seed),
+            "--algorithm", sc.optimizer.algorithm,
+        ]  # fmt: skip
+        if self.zenoh_config:
+            args += ["--zenoh-config", str(self.zenoh_config)]
+        return args
+
+    def _spawn(self, role: str, ident: str, argv: list[str]) -> Child:
+        env = dict(os.environ)
+        env.setdefault("PYTHONUNBUFFERED", "1")
+        child = Child(role, ident, [sys.executable, "-m", *argv], self.out / "logs" / f"{role}-{ident}.log")
+        child.start(env)
+        self.children.append(child)
+        return child
+
+    def __enter__(self) -> Launcher:
+        self.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    def start(self) -> None:
+        """Open the hub, start the recorder, then the coordinator and the robots; wait until ready."""
+        self.out.mkdir(parents=True, exist_ok=True)
+        self.bus = ZenohBus(ZenohOptions(listen=[self.hub], config_file=self.zenoh_config))
+        self.bus.subscribe(keys.targets(self.run_id), self.inbox.callback("targets"))
+        self.bus.subscribe(keys.events(self.run_id), self.inbox.callback("event"))
+        self.bus.subscribe(keys.robot_states(self.run_id), self._on_state)
+        self.bus.watch_tokens(keys.alive_all(self.run_id), lambda k, up: self.inbox.put("alive", (k, up)))
+        m = len(self.scenario.robots)
+        common = self._common()
+        self._spawn("recorder", "recorder", ["logs", "record", *common, "--out", str(self.mcap_path), "--until-done", str(m)])
+        self._wait_event(lambda ev: ev.kind == "ready" and ev.source == "recorder", "the recorder to start")
+        timeouts = ["--startup-timeout", str(self.startup_timeout)]
+        self._spawn(
+            "coordinator", "coordinator", ["coordinator", *common, "--wait-for", "recorder", "--step-timeout", str(self.step_timeout), *timeouts]
+        )
+        for r in self.scenario.robots:
+            self._spawn("robot", r.id, ["robot_agent", *common, "--id", r.id, "--wait-for", "coordinator,recorder", *timeouts])
+        self._wait_event(lambda ev: ev.kind == "ready" and ev.source == "coordinator", f"the coordinator and {m} robots to be ready")
+
+    def _on_state(self, key: str, payload: bytes) -> None:
+        try:
+            st = RobotState.from_msgpack(payload)
+        except ProtocolError:
+            return
+        self.states[st.robot_id] = st
+
+    def _check_children(self) -> None:
+        for c in self.children:
+            if c.proc is not None and c.proc.poll() not in (None, 0):
+                raise LaunchError(f"{c.role} {c.id} (pid {c.pid}) exited with status {c.proc.returncode}; its log {c.log_path}:\n{c.tail()}")
+
+    def _handle(self, item: tuple[str, Any]) -> Event | None:
+        kind, value = item
+        if kind == "alive":
+            key, up = value
+            parsed = keys.parse_alive(key)
+            if parsed and parsed[0] == "robot" and parsed[1]:
+                (self.alive_robots.add if up else self.alive_robots.discard)(parsed[1])
+            return None
+        _, payload = value
+        try:
+            msg = decode(payload)
+        except ProtocolError:
+            return None
+        if isinstance(msg, Targets):
+            self.J.append(msg.J)
+            if self.progress:
+                self.progress(msg.step, self.scenario.optimizer.iterations, msg.J, f"  robots alive {len(self.alive_robots)}/{len(self.scenario.robots)}")
+            return None
+        if isinstance(msg, Event):
+            if msg.kind == "error":
+                raise LaunchError(f"{msg.source} reported an error at step {msg.step}: {msg.detail}")
+            return msg
+        return None
+
+    def _wait_event(self, want: Callable[[Event], bool], what: str, timeout: float | None = None) -> Event:
+        deadline = time.monotonic() + (timeout or self.startup_timeout)
+        while True:
+            self._check_children()
+            item = self.inbox.get(min(0.2, deadline - time.monotonic()))
+            if item is not None:
+                ev = self._handle(item)
+                if ev is not None and want(ev):
+                    return ev
+            elif time.monotonic() >= deadline:
+                raise LaunchError(f"timed out after {timeout or self.startup_timeout:g} s waiting for {what}; logs in {self.out / 'logs'}")
+
+    def wait(self) -> dict[str, Any]:
+        """Follow the run to its end, reap everything, and write ``summary.json``."""
+        t0 = time.perf_counter()
+        budget = self.step_timeout * (self.scenario.optimizer.iterations + 2)
+        self._wait_event(lambda ev: ev.kind == "done" and ev.source == "coordinator", "the coordinator to finish", timeout=budget)
+        loop_s = time.perf_counter() - t0
+        deadline = time.monotonic() + 30.0
+        for c in self.children:  # everyone exits by itself after the final step
+            assert c.proc is not None
+            try:
+                c.proc.wait(timeout=max(0.1, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                self.warn(f"{c.role} {c.id} did not exit after the run; stopping it")
+        self._check_children()
+        self.stop()
+        summary = summary_from_recording(self.mcap_path, self.scenario)
+        summary["loop_s"] = round(loop_s, 4)
+        summary["run_id"] = self.run_id
+        summary["processes"] = [{"role": c.role, "id": c.id, "pid": c.pid, "exit": c.proc.returncode if c.proc else None} for c in self.children]
+        (self.out / "summary.json").write_text(json.dumps(summary))
+        return summary
+
+    def stop(self) -> None:
+        """Reap every child (idempotent) and close the hub."""
+        try:
+            reap(self.children, warn=self.warn)
+        finally:
+            if self.bus is not None:
+                self.bus.close()
+                self.bus = None
+
+    def run(self) -> dict[str, Any]:
+        t0 = time.perf_counter()
+        try:
+            self.start()
+            summary = self.wait()
+        finally:
+            self.stop()
+        summary["wall_s"] = round(time.perf_counter() - t0, 4)
+        (self.out / "summary.json").write_text(json.dumps(summary))
+        return summary
+
+
+def keys_safe(name: str) -> str:
+    cleaned = "".join(ch if ch.isalnum() or ch in "-_" else "-" for ch in name)[:40]
+    return cleaned or "run"
+
+
+def summary_from_recording(path: Path, scenario: Scenario) -> dict[str, Any]:
+    """The ``swarm sim``-shaped summary rebuilt from what the recorder wrote.
+
+    ``positions`` are the poses the robots reported (equal to the true ones
+    without pose noise); ``J_true`` is the noiseless J at those positions.
+    """
+    from logs.reader import read_recording
+    from swarm.sim import true_coverage
+
+    rec = read_recording(path)
+    ids = [r.id for r in scenario.robots]
+    poses: dict[int, dict[str, tuple[float, float]]] = {}
+    J: dict[int, float] = {}
+    counts: dict[str, int] = {}
+    for m in rec.messages:
+        counts[m.kind] = counts.get(m.kind, 0) + 1
+        try:
+            msg = decode(m.data)
+        except ProtocolError:
+            continue
+        if isinstance(msg, RobotState):
+            poses.setdefault(msg.step, {})[msg.robot_id] = msg.pose
+        elif isinstance(msg, Targets):
+            J[msg.step] = msg.J
+    steps = sorted(J)
+    positions = [[list(poses.get(k, {}).get(i, (float("nan"), float("nan")))) for i in ids] for k in steps]
+    world = scenario.world()
+    noisy = scenario.sensor.pose_noise > 0 or scenario.sensor.range_noise > 0
+    J_list = [J[k] for k in steps]
+    J_true = [true_coverage(world, np.array(p), scenario.ranges) for p in positions] if noisy else J_list
+    return {
+        "scenario": scenario.name,
+        "algorithm": scenario.optimizer.algorithm,
+        "seed": scenario.seed,
+        "iterations": scenario.optimizer.iterations,
+        "robots": [{"id": r.id, "range": r.range} for r in scenario.robots],
+        "J": J_list,
+        "J_true": J_true,
+        "positions": positions,
+        "final_positions": positions[-1] if positions else [],
+        "messages": counts,
+        "recording_complete": rec.complete,
+    }

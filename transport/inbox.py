@@ -1,0 +1,31 @@
+"""A thread-safe inbox: bus callbacks push, the owner's loop pops with a timeout."""
+
+from __future__ import annotations
+
+import queue
+from collections import Counter
+from typing import Any
+
+__all__ = ["Inbox", "Drops"]
+
+
+class Drops(Counter[str]):
+    """Messages dropped, counted by reason ("late", "duplicate", "malformed:garbage", ...)."""
+
+
+class Inbox:
+    def __init__(self) -> None:
+        self._q: queue.Queue[tuple[str, Any]] = queue.Queue()
+
+    def put(self, kind: str, item: Any) -> None:
+        self._q.put((kind, item))
+
+    def callback(self, kind: str) -> Any:
+        """A bus callback pushing (kind, (key, payload)) for every sample."""
+        return lambda key, payload: self._q.put((kind, (key, payload)))
+
+    def get(self, timeout: float) -> tuple[str, Any] | None:
+        try:
+            return self._q.get(timeout=max(0.0, timeout))
+        except queue.Empty:
+            return None

@@ -1,0 +1,140 @@
+"""The real bus: one Zenoh session per process.
+
+Configuration is explicit: peer mode, multicast scouting off, the given
+listen/connect endpoints (every process listens on an ephemeral loopback port
+and connects to the hub, so the peers gossip into a full mesh), a short
+liveliness lease, and ``CongestionControl.BLOCK`` for every publication so
+control traffic is never dropped. A user's Zenoh config file is applied first
+and the explicit options on top.
+"""
+
+from __future__ import annotations
+
+import json
+import threading
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import zenoh
+
+from swarm.errors import TransportError
+from transport.bus import Callback, Closeable, LivenessCallback
+
+__all__ = ["ZenohOptions", "ZenohBus"]
+
+
+@dataclass(frozen=True)
+class ZenohOptions:
+    """How to open a session; the same binaries run on one host or across hosts."""
+
+    listen: Sequence[str] = ("tcp/127.0.0.1:0",)
+    connect: Sequence[str] = ()
+    mode: str = "peer"
+    config_file: Path | None = None
+    lease_ms: int = 1000  # liveliness loss seen within ~lease after SIGSTOP
+    extra: dict[str, object] = field(default_factory=dict)  # more "path": value overrides
+
+    def to_config(self) -> zenoh.Config:
+        try:
+            conf = zenoh.Config.from_file(str(self.config_file)) if self.config_file else zenoh.Config()
+        except Exception as exc:
+            raise TransportError(f"--zenoh-config {self.config_file}: cannot load: {exc}") from exc
+        settings: dict[str, object] = {
+            "mode": self.mode,
+            "scouting/multicast/enabled": False,
+            "listen/endpoints": list(self.listen),
+            "connect/endpoints": list(self.connect),
+            "transport/link/tx/lease": self.lease_ms,
+            "transport/link/tx/keep_alive": 4,
+        }
+        settings.update(self.extra)
+        for key, value in settings.items():
+            try:
+                conf.insert_json5(key, json.dumps(value))
+            except Exception as exc:
+                raise TransportError(f"zenoh config {key} = {value!r}: {exc}") from exc
+        return conf
+
+
+class _Closer:
+    def __init__(self, obj: object) -> None:
+        self._obj = obj
+        self._lock = threading.Lock()
+
+    def close(self) -> None:
+        with self._lock:
+            obj, self._obj = self._obj, None
+        if obj is not None:
+            try:
+                obj.undeclare()  # type: ignore[attr-defined]
+            except Exception:
+                pass  # the session may already be closed
+
+
+class ZenohBus:
+    """A :class:`transport.bus.Bus` over one Zenoh session. Close it (or use ``with``)."""
+
+    def __init__(self, options: ZenohOptions | None = None) -> None:
+        self.options = options or ZenohOptions()
+        try:
+            self.session = zenoh.open(self.options.to_config())
+        except TransportError:
+            raise
+        except Exception as exc:
+            raise TransportError(f"cannot open a Zenoh session (listen {list(self.options.listen)}, connect {list(self.options.connect)}): {exc}") from exc
+        self._publishers: dict[str, zenoh.Publisher] = {}
+        self._lock = threading.Lock()
+        self._handles: list[_Closer] = []
+
+    def __enter__(self) -> ZenohBus:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def publish(self, key: str, payload: bytes) -> None:
+        with self._lock:
+            pub = self._publishers.get(key)
+            if pub is None:
+                pub = self.session.declare_publisher(
+                    key, congestion_control=zenoh.CongestionControl.BLOCK, reliability=zenoh.Reliability.RELIABLE
+                )
+                self._publishers[key] = pub
+        pub.put(payload)
+
+    def subscribe(self, key_expr: str, callback: Callback) -> Closeable:
+        def on_sample(sample: zenoh.Sample) -> None:
+            callback(str(sample.key_expr), sample.payload.to_bytes())
+
+        h = _Closer(self.session.declare_subscriber(key_expr, on_sample))
+        self._handles.append(h)
+        return h
+
+    def declare_token(self, key: str) -> Closeable:
+        h = _Closer(self.session.liveliness().declare_token(key))
+        self._handles.append(h)
+        return h
+
+    def watch_tokens(self, key_expr: str, callback: LivenessCallback) -> Closeable:
+        def on_sample(sample: zenoh.Sample) -> None:
+            callback(str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT)
+
+        h = _Closer(self.session.liveliness().declare_subscriber(key_expr, on_sample, history=True))
+        self._handles.append(h)
+        return h
+
+
+    def close(self) -> None:
+        for h in self._handles:
+            h.close()
+        self._handles.clear()
+        with self._lock:
+            for pub in self._publishers.values():
+                try:
+                    pub.undeclare()
+                except Exception:
+                    pass
+            self._publishers.clear()
+        if not self.session.is_closed():
+            self.session.close()
