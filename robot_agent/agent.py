@@ -48,6 +48,7 @@ class RobotAgent:
         wait_for: Sequence[str] = ("coordinator",),
         startup_timeout: float = 60.0,
         planner: LocalPlanner | None = None,
+        team: Sequence[str] = (),
         comm_radius: float = float("inf"),
         neighbour_timeout: float = 2.0,
         clock: Clock | None = None,
@@ -59,6 +60,7 @@ class RobotAgent:
         self.wait_for = tuple(wait_for)
         self.startup_timeout = startup_timeout
         self.planner = planner
+        self.team = tuple(t for t in team if t != core.robot_id)
         self.comm_radius = comm_radius
         self.neighbour_timeout = neighbour_timeout
         self.clock = clock or SystemClock()
@@ -118,12 +120,12 @@ class RobotAgent:
             return msg
 
     def _plan(self, k: int, own: RobotState) -> np.ndarray | None:
-        """Gather neighbours' states for step k (within comm radius), then ask the planner."""
+        """Gather the team's states for step k (bounded wait), keep those within comm radius, plan."""
         assert self.planner is not None
-        neighbours: dict[str, RobotState] = {}
+        heard: dict[str, RobotState] = {}
         deadline = time.monotonic() + self.neighbour_timeout
         held: list[tuple[str, object]] = []
-        while time.monotonic() < deadline:
+        while time.monotonic() < deadline and len(heard) < len(self.team):
             item = self.inbox.get(deadline - time.monotonic())
             if item is None:
                 break
@@ -138,8 +140,10 @@ class RobotAgent:
                 continue
             if st.robot_id == self.id or st.step != k:
                 continue
-            if np.hypot(st.pose[0] - own.pose[0], st.pose[1] - own.pose[1]) <= self.comm_radius:
-                neighbours[st.robot_id] = st
+            heard[st.robot_id] = st
         for it in held:
             self.inbox.put(*it)
+        neighbours = {
+            rid: st for rid, st in heard.items() if np.hypot(st.pose[0] - own.pose[0], st.pose[1] - own.pose[1]) <= self.comm_radius
+        }
         return self.planner.plan(k, own, neighbours)

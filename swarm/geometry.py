@@ -169,9 +169,13 @@ def visibility_polygon(world: World, position: Sequence[float] | np.ndarray, r: 
         th = np.linspace(0.0, 2.0 * math.pi, n, endpoint=False)
         return p + r * np.stack([np.cos(th), np.sin(th)], axis=1)
 
+    # Every endpoint of an edge in range, even one beyond r: an extra critical direction
+    # only splits an interval, but a missing one merges an arc with an edge piece. An
+    # endpoint exactly on the circle fails both `dist2 < r*r` and the crossing test
+    # (its root u lands a rounding error outside [0, 1]), so no distance filter here.
     ends = edges.reshape(-1, 2) - p
     dist2 = np.einsum("ij,ij->i", ends, ends)
-    ends = ends[(dist2 < r * r) & (dist2 > (_T_MIN * r) ** 2)]
+    ends = ends[dist2 > (_T_MIN * r) ** 2]
     crit = np.concatenate([np.arctan2(ends[:, 1], ends[:, 0]), _circle_crossings(p, r, edges), [-math.pi]])
     crit = np.sort(np.mod(crit + math.pi, 2.0 * math.pi) - math.pi)  # wrap into [-pi, pi)
     crit = crit[np.concatenate([[True], np.diff(crit) > _ANGLE_MERGE])]

@@ -1,0 +1,40 @@
+"""A robot-side optimizer: the hook for the distributed variant of CAO.
+
+:class:`LocalOptimizerPlanner` runs any registered :class:`Optimizer` inside
+a robot agent over that robot's own coordinates only, with a J measured from
+its own polygon and those of the neighbours it heard (within the
+communication radius). The full distributed algorithm of the original
+authors is future work; this is the seam it plugs into.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from coordinator.optimizer import Feasibility, Optimizer, make_optimizer
+from swarm.geometry import coverage
+from swarm.scenario import Mission
+from transport.messages import RobotState
+
+__all__ = ["LocalOptimizerPlanner"]
+
+
+class LocalOptimizerPlanner:
+    """Implements :class:`robot_agent.agent.LocalPlanner` with a one-robot optimizer."""
+
+    def __init__(self, mission: Mission, robot_id: str, *, algorithm: str | None = None) -> None:
+        own = [r for r in mission.robots if r.id == robot_id]
+        if not own:
+            raise ValueError(f"robot {robot_id!r} is not in the team")
+        self.mission = dataclasses.replace(mission, robots=tuple(own))
+        self.optimizer: Optimizer = make_optimizer(self.mission, algorithm)
+        self.neighbours_heard: list[int] = []
+
+    def plan(self, step: int, own: RobotState, neighbours: dict[str, RobotState]) -> np.ndarray | None:
+        x = np.array([own.pose], dtype=float)  # (1, 2) metres
+        J = coverage([own.polygon, *(n.polygon for n in neighbours.values())], self.mission.free_area)
+        self.optimizer.observe(step, x, J)
+        self.neighbours_heard.append(len(neighbours))
+        return self.optimizer.propose(step, x, Feasibility([own.polygon], self.mission.radius))[0]

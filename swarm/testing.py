@@ -1,0 +1,113 @@
+"""Test helpers for users' own multi-process swarm tests (also a pytest plugin).
+
+``launch_swarm`` starts a real swarm (recorder, coordinator, one process per
+robot) over Zenoh on a free loopback port and always reaps it::
+
+    from swarm.testing import launch_swarm
+
+    with launch_swarm("convex", tmp_path, iterations=50) as swarm:
+        summary = swarm.wait()          # runs to the end, writes summary.json
+    assert summary["J"][-1] > summary["J"][0]
+
+With pytest the ``swarm_run`` fixture does the same and puts the output in the
+test's ``tmp_path``; every swarm it started is reaped at teardown, whatever
+the test did.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator
+from contextlib import AbstractContextManager, contextmanager
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from logs.reader import Recording, read_recording
+from swarm.launcher import Launcher
+from swarm.scenario import load_scenario
+from transport.messages import RobotState
+
+__all__ = ["SwarmHandle", "launch_swarm", "swarm_run"]
+
+
+class SwarmHandle:
+    """A running swarm: live states, then the summary and the recording."""
+
+    def __init__(self, launcher: Launcher) -> None:
+        self._launcher = launcher
+        self._summary: dict[str, Any] | None = None
+
+    @property
+    def out(self) -> Path:
+        return self._launcher.out
+
+    @property
+    def mcap_path(self) -> Path:
+        return self._launcher.mcap_path
+
+    @property
+    def run_id(self) -> str:
+        return self._launcher.run_id
+
+    @property
+    def pids(self) -> list[int]:
+        return [c.pid for c in self._launcher.children]
+
+    def states(self) -> dict[str, RobotState]:
+        """The latest state each robot published (live, while the run goes on)."""
+        return dict(self._launcher.states)
+
+    def wait(self) -> dict[str, Any]:
+        """Run to the end; returns (and caches) the summary."""
+        if self._summary is None:
+            self._summary = self._launcher.wait()
+        return self._summary
+
+    @property
+    def summary(self) -> dict[str, Any]:
+        return self.wait()
+
+    def recording(self) -> Recording:
+        """Everything the recorder wrote (complete once ``wait()`` returned)."""
+        return read_recording(self.mcap_path)
+
+
+@contextmanager
+def launch_swarm(
+    scenario: str,
+    out: Path,
+    *,
+    step_timeout: float = 30.0,
+    port: int = 0,
+    _started: list[Launcher] | None = None,
+    **overrides: Any,
+) -> Iterator[SwarmHandle]:
+    """Start a swarm for ``scenario`` (name or path) writing into ``out``; reap it on exit.
+
+    ``overrides``: algorithm, iterations, seed (as on the command line).
+    """
+    sc = load_scenario(scenario).replace(**overrides)
+    launcher = Launcher(scenario, sc, Path(out), port=port, step_timeout=step_timeout)
+    if _started is not None:
+        _started.append(launcher)
+    try:
+        launcher.start()
+        yield SwarmHandle(launcher)
+    finally:
+        launcher.stop()
+
+
+@pytest.fixture
+def swarm_run(tmp_path: Path) -> Iterator[Callable[..., AbstractContextManager[SwarmHandle]]]:
+    """``swarm_run(scenario, **overrides)`` -> context manager yielding a SwarmHandle."""
+    started: list[Launcher] = []
+
+    def start(scenario: str, **overrides: Any) -> AbstractContextManager[SwarmHandle]:
+        return launch_swarm(scenario, tmp_path / f"swarm{len(started)}", _started=started, **overrides)
+
+    try:
+        yield start
+    finally:
+        for launcher in started:  # reaps even if the test never left the with-block cleanly
+            launcher.stop()
