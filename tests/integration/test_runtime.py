@@ -1,0 +1,122 @@
+"""`swarm run` as a user runs it: real processes over real Zenoh on loopback, asserted on the MCAP."""
+
+import json
+import os
+import signal
+import subprocess
+import time
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+
+from swarm.scenario import load_scenario
+from swarm.sim import simulate
+from transport.messages import Event, RobotState, Targets, decode
+
+from _procs import pid_alive, wait_until
+
+pytestmark = pytest.mark.integration
+
+
+@pytest.fixture(scope="module")
+def convex_run(tmp_path_factory):
+    """One `swarm run convex --iterations 150 --seed 1` shared by the assertions below."""
+    import subprocess
+    import sys
+
+    out = tmp_path_factory.mktemp("convex") / "D"
+    proc = subprocess.run(
+        [sys.executable, "-m", "swarm", "run", "convex", "--iterations", "150", "--seed", "1", "--out", str(out)],
+        capture_output=True,
+        text=True,
+        timeout=240,
+        start_new_session=True,
+    )
+    return proc, out
+
+
+def test_run_exits_0_and_writes_mcap_and_summary(convex_run):
+    proc, out = convex_run
+    assert proc.returncode == 0, proc.stderr
+    assert (out / "run.mcap").stat().st_size > 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert len(summary["J"]) == 150
+    roles = sorted(p["role"] for p in summary["processes"])
+    assert roles == ["coordinator", "recorder", "robot", "robot", "robot", "robot"]
+    pids = [p["pid"] for p in summary["processes"]]
+    assert len(set(pids)) == 6 and os.getpid() not in pids
+    assert all(p["exit"] == 0 for p in summary["processes"])
+    assert not [pid for pid in pids if pid_alive(pid)], "a child of swarm run survived it"
+
+
+def test_run_reproduces_sim_exactly(convex_run):
+    _, out = convex_run
+    summary = json.loads((out / "summary.json").read_text())
+    sim = simulate(load_scenario("convex").replace(iterations=150, seed=1))
+    np.testing.assert_allclose(summary["J"], sim.J, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(summary["positions"], sim.positions, rtol=0, atol=1e-9)
+
+
+def test_mcap_has_one_state_per_robot_per_step_and_the_scenario(convex_run):
+    _, out = convex_run
+    with open(out / "run.mcap", "rb") as f:
+        reader = make_reader(f)
+        meta = {m.name: m.metadata for m in reader.iter_metadata()}
+        states: dict[int, list[str]] = {}
+        targets: dict[int, int] = {}
+        events = []
+        for schema, channel, message in reader.iter_messages():
+            assert channel.message_encoding == "msgpack"
+            if channel.metadata["type"] == "liveliness":
+                continue
+            msg = decode(message.data)
+            if isinstance(msg, RobotState):
+                assert channel.topic.endswith(f"/robot/{msg.robot_id}/state")
+                assert schema.encoding == "jsonschema" and schema.name == "swarm.RobotState"
+                states.setdefault(msg.step, []).append(msg.robot_id)
+                assert message.publish_time == msg.t_ns
+            elif isinstance(msg, Targets):
+                targets[msg.step] = targets.get(msg.step, 0) + 1
+            elif isinstance(msg, Event):
+                events.append((msg.source, msg.kind))
+    assert sorted(states) == list(range(150))
+    assert all(sorted(ids) == ["r1", "r2", "r3", "r4"] for ids in states.values())
+    assert targets == {k: 1 for k in range(150)}
+    assert ("coordinator", "done") in events
+    assert sorted(s for s, k in events if k == "done" and s != "coordinator") == ["r1", "r2", "r3", "r4"]
+    assert load_scenario("convex").text == meta["scenario"]["toml"]
+    assert meta["run"]["seed"] == "1"
+
+
+def test_ctrl_c_stops_every_process(cli, tmp_path):
+    proc = cli.start("run", "convex", "--iterations", "100000", "--out", str(tmp_path / "D"))
+    log_dir = tmp_path / "D" / "logs"
+    wait_until(lambda: len(list(log_dir.glob("robot-*.log"))) == 4, 60, "robots to be spawned")
+    time.sleep(2.0)  # let it get into the step loop
+    children = [int(p) for p in subprocess.run(["pgrep", "-P", str(proc.pid)], capture_output=True, text=True).stdout.split()]
+    assert len(children) == 6
+    os.killpg(proc.pid, signal.SIGINT)  # what a terminal's Ctrl-C does to the foreground job
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err
+    wait_until(lambda: not any(pid_alive(p) for p in children), 10, "children to be gone")
+
+
+def test_a_robot_that_dies_fails_the_run_cleanly_and_nothing_survives(cli, tmp_path):
+    proc = cli.start("run", "convex", "--iterations", "100000", "--step-timeout", "2", "--out", str(tmp_path / "D"))
+    log = tmp_path / "D" / "logs" / "robot-r2.log"
+    wait_until(log.exists, 60, "robot r2 to start")
+    time.sleep(2.0)
+    children = [int(p) for p in subprocess.run(["pgrep", "-P", str(proc.pid)], capture_output=True, text=True).stdout.split()]
+    r2 = int(subprocess.run(["pgrep", "-f", "robot_agent.*--id r2"], capture_output=True, text=True).stdout.split()[0])
+    os.kill(r2, signal.SIGKILL)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode != 0
+    assert "r2" in err and "Traceback" not in err
+    wait_until(lambda: not any(pid_alive(p) for p in children), 10, "children to be gone")
+    # What was recorded up to the failure is still readable.
+    from logs.reader import read_recording
+
+    rec = read_recording(tmp_path / "D" / "run.mcap")
+    assert sum(1 for m in rec.messages if m.kind == "targets") > 0
