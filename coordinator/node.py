@@ -59,6 +59,7 @@ class CoordinatorNode:
         self.stats = _Stats()
         self._states: dict[int, dict[str, RobotState]] = defaultdict(dict)
         self._ready: set[str] = set()
+        self._alive: set[str] = set()  # robots whose liveliness token is seen
         self._decided = -1  # last step whose targets were published
 
     def _event(self, kind: str, step: int = -1, detail: str = "", robot_id: str = "") -> None:
@@ -66,7 +67,12 @@ class CoordinatorNode:
         self.bus.publish(keys.event(self.run_id, "coordinator"), ev.to_msgpack())
 
     def _file(self, kind: str, key: str, payload: bytes) -> None:
-        """File one incoming message: a state under its step, or a ready event."""
+        """File one incoming message: a state under its step, a ready event, a token change."""
+        if kind == "alive":
+            parsed = keys.parse_alive(key)
+            if parsed is not None and parsed[0] == "robot" and parsed[1] in self.team:
+                (self._alive.add if payload else self._alive.discard)(parsed[1])
+            return
         if kind == "event":
             try:
                 ev = Event.from_msgpack(payload)
@@ -106,14 +112,19 @@ class CoordinatorNode:
         subs = [
             self.bus.subscribe(keys.robot_states(self.run_id), self.inbox.callback("state")),
             self.bus.subscribe(keys.events(self.run_id), self.inbox.callback("event")),
+            self.bus.watch_tokens(keys.alive_all(self.run_id), self.inbox.callback("alive")),
         ]
         token = self.bus.declare_token(keys.alive(self.run_id, "coordinator"))
         try:
             wait_for_roles(self.bus, self.run_id, self.wait_for, self.startup_timeout, who="coordinator")
+            # A robot's ready event is data and may overtake the declaration of its
+            # targets subscriber; its liveliness token is declared after that
+            # subscriber and travels in order with it. Seeing both means the
+            # targets will reach it.
             deadline = time.monotonic() + self.startup_timeout
-            while self._ready != self.team:
+            while not (self._ready == self.team and self.team <= self._alive):
                 if not self._pump(deadline):
-                    missing = ", ".join(sorted(self.team - self._ready))
+                    missing = ", ".join(sorted(self.team - (self._ready & self._alive)))
                     raise SwarmError(f"coordinator: robots {missing} not ready within {self.startup_timeout:g} s")
             self._event("ready", detail=f"team of {len(self.team)} ready")
             for k in range(self.core.iterations):

@@ -102,6 +102,7 @@ def test_step_timeout_names_the_missing_robot():
     sc = load_scenario("convex").replace(iterations=5)
     hub = MemoryBus()
     node = CoordinatorNode(CoordinatorCore(sc.mission()), hub.peer(), run="t", startup_timeout=2, step_timeout=0.3)
+    tokens = [hub.peer().declare_token(keys.alive("t", "robot", rid)) for rid in sc.ids]
     for rid in sc.ids:  # everyone says ready, nobody sends a state
         hub.publish(keys.event("t", rid), Event("ready", rid).to_msgpack())
     errors = []
@@ -110,6 +111,7 @@ def test_step_timeout_names_the_missing_robot():
         node._ready = set(sc.ids)
         node.run()
     assert errors[-1].kind == "error"
+    assert len(tokens) == 4
 
 
 def test_a_robot_side_optimizer_can_be_plugged_in():

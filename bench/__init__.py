@@ -1,0 +1,1 @@
+"""Benchmarks: ``python -m bench runtime`` (and later ``quality``) write bench/results/."""
