@@ -20,7 +20,7 @@ from transport import keys
 from transport.bus import Bus
 from transport.inbox import Drops, Inbox
 from transport.messages import Event, RobotState
-from transport.presence import wait_for_roles
+from transport.presence import wait_for_departure, wait_for_roles
 
 __all__ = ["CoordinatorNode", "StepTimeout"]
 
@@ -139,6 +139,8 @@ class CoordinatorNode:
                 self.stats.steps = k + 1
             drops = ", ".join(f"{r}={n}" for r, n in sorted(self.stats.drops.items())) or "none"
             self._event("done", step=self.core.iterations - 1, detail=f"dropped: {drops}")
+            if "recorder" in self.wait_for:
+                wait_for_departure(self.bus, self.run_id, "recorder", 5.0)
             return self.core.J
         except SwarmError as exc:
             self._event("error", step=self._decided + 1, detail=str(exc))

@@ -20,7 +20,7 @@ from swarm.errors import ProtocolError
 from transport import keys
 from transport.bus import Bus
 from transport.inbox import Drops, Inbox
-from transport.presence import wait_for_roles
+from transport.presence import wait_for_departure, wait_for_roles
 from transport.messages import Event, RobotState, Targets
 
 __all__ = ["RobotAgent", "LocalPlanner"]
@@ -52,8 +52,12 @@ class RobotAgent:
         comm_radius: float = float("inf"),
         neighbour_timeout: float = 2.0,
         clock: Clock | None = None,
+        linger: float = 5.0,
+        resend_ready: float = 3.0,
     ) -> None:
         self.core = core
+        self.linger = linger  # at most this long waiting for the recorder to leave at the end
+        self.resend_ready = resend_ready
         self.bus = bus
         self.run_id = run
         self.id = core.robot_id
@@ -90,6 +94,8 @@ class RobotAgent:
                 self.steps_done = k + 1
                 if targets.final:
                     self._event("done", step=k, detail=f"{k + 1} steps, {self.core.distance:.3f} m driven")
+                    if "recorder" in self.wait_for:
+                        wait_for_departure(self.bus, self.run_id, "recorder", self.linger)
                     return k + 1
                 if local is not None:
                     self.core.act(Targets(step=k, robot_ids=(self.id,), targets=np.asarray(local)[None], J=targets.J))
@@ -103,8 +109,12 @@ class RobotAgent:
 
     def _await_targets(self, k: int) -> Targets:
         while True:
-            item = self.inbox.get(3600.0)
+            # Until the first targets arrive, repeat "ready" now and then: a peer that
+            # joined the mesh late may have missed it (the coordinator ignores repeats).
+            item = self.inbox.get(self.resend_ready if k == 0 else 3600.0)
             if item is None:
+                if k == 0:
+                    self._event("ready", detail="repeated: no targets yet")
                 continue
             kind, (key, payload) = item
             if kind != "targets":

@@ -10,7 +10,7 @@ from transport import keys
 from transport.bus import Bus
 from transport.inbox import Inbox
 
-__all__ = ["wait_for_roles"]
+__all__ = ["wait_for_roles", "wait_for_departure"]
 
 
 def wait_for_roles(bus: Bus, run: str, roles: Sequence[str], timeout: float, *, who: str) -> None:
@@ -35,5 +35,35 @@ def wait_for_roles(bus: Bus, run: str, roles: Sequence[str], timeout: float, *, 
             parsed = keys.parse_alive(key)
             if up and parsed is not None:
                 missing.discard(parsed[0])
+    finally:
+        handle.close()
+
+
+def wait_for_departure(bus: Bus, run: str, role: str, timeout: float) -> bool:
+    """Block until no liveliness token of ``role`` is left (or ``timeout``); True if it left.
+
+    A process that published its last message waits for the recorder to leave:
+    the recorder leaves only once it has written everyone's "done", so nothing
+    still queued in this session is lost by closing it too early.
+    """
+    inbox = Inbox()
+    present: set[str] = set()
+    handle = bus.watch_tokens(keys.alive_all(run), lambda key, up: inbox.put("token", (key, up)))
+    try:
+        deadline = time.monotonic() + timeout
+        settle = time.monotonic() + 0.05  # existing tokens arrive first (history)
+        while True:
+            now = time.monotonic()
+            if now >= settle and not present:
+                return True
+            if now >= deadline:
+                return False
+            item = inbox.get(min(deadline, max(settle, now + 0.01)) - now)
+            if item is None:
+                continue
+            key, up = item[1]
+            parsed = keys.parse_alive(key)
+            if parsed is not None and parsed[0] == role:
+                (present.add if up else present.discard)(key)
     finally:
         handle.close()
