@@ -151,9 +151,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("scenario", help="built-in name or TOML path")
     p.add_argument("--positions", help='"x,y;x,y;..." one per robot, metres (default: the starts)')
 
-    from swarm import launcher_cli
+    from swarm import launcher_cli, log_cli
 
     launcher_cli.add_parsers(sub)
+    log_cli.add_parsers(sub)
     return parser
 
 
@@ -173,8 +174,10 @@ def _dispatch(args: argparse.Namespace) -> int:
     if args.command == "coverage":
         print(json.dumps(coverage_main(args.scenario, positions=args.positions)))
         return 0
-    from swarm import launcher_cli
+    from swarm import launcher_cli, log_cli
 
+    if args.command in ("replay", "report"):
+        return log_cli.dispatch(args)
     return launcher_cli.dispatch(args)
 
 

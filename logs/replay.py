@@ -1,0 +1,215 @@
+"""Replay of a recording: summary, verification, and re-publishing on the bus.
+
+``check`` rebuilds the optimizer from the scenario and seed stored in the file,
+feeds it the recorded states and J step by step, and compares what it proposes
+with the recorded targets, bit for bit. ``publish`` puts every recorded
+message back on the bus under its key, at the recorded pace.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import Counter
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from logs.reader import Recorded, Recording
+from swarm.errors import LogError, ProtocolError, ScenarioError
+from swarm.scenario import Scenario, parse_scenario
+from transport.bus import Bus, key_matches
+from transport.messages import Event, RobotState, Targets, decode
+
+__all__ = ["scenario_of", "RunLog", "parse_run", "check", "CheckResult", "publish", "summarize"]
+
+
+def scenario_of(rec: Recording) -> Scenario:
+    """The scenario stored in the recording's metadata, with the run's overrides applied."""
+    meta = rec.metadata
+    if "scenario" not in meta or "toml" not in meta["scenario"]:
+        raise LogError(f"{rec.path}: no scenario in the metadata (was it recorded with a scenario?)")
+    run = meta.get("run", {})
+    try:
+        sc = parse_scenario(meta["scenario"]["toml"], source=f"{rec.path} (metadata)")
+        return sc.replace(
+            seed=int(run["seed"]) if "seed" in run else None,
+            algorithm=run.get("algorithm"),
+            iterations=int(run["iterations"]) if "iterations" in run else None,
+        )
+    except (ScenarioError, ValueError) as exc:
+        raise LogError(f"{rec.path}: the recorded scenario does not load: {exc}") from exc
+
+
+@dataclass
+class RunLog:
+    """The decoded content of a run's recording, per step."""
+
+    states: dict[int, dict[str, RobotState]] = field(default_factory=dict)
+    targets: dict[int, Targets] = field(default_factory=dict)
+    events: list[Event] = field(default_factory=list)
+    malformed: Counter[str] = field(default_factory=Counter)
+    duplicates: int = 0
+
+    @property
+    def steps(self) -> list[int]:
+        return sorted(self.targets)
+
+
+def parse_run(rec: Recording) -> RunLog:
+    log = RunLog()
+    for m in rec.messages:
+        if m.kind in ("liveliness", "raw"):
+            continue
+        try:
+            msg = decode(m.data)
+        except ProtocolError as exc:
+            log.malformed[exc.reason] += 1
+            continue
+        if isinstance(msg, RobotState):
+            step = log.states.setdefault(msg.step, {})
+            if msg.robot_id in step:
+                log.duplicates += 1
+            else:
+                step[msg.robot_id] = msg
+        elif isinstance(msg, Targets):
+            if msg.step in log.targets:
+                log.duplicates += 1
+            else:
+                log.targets[msg.step] = msg
+        elif isinstance(msg, Event):
+            log.events.append(msg)
+    return log
+
+
+@dataclass
+class CheckResult:
+    verified: int
+    mismatch: str | None = None  # the first difference, in words
+
+    @property
+    def ok(self) -> bool:
+        return self.mismatch is None
+
+
+def check(rec: Recording) -> CheckResult:
+    """Re-derive every recorded decision from the recorded inputs; stop at the first difference."""
+    from coordinator.core import CoordinatorCore
+    from coordinator.optimizer import Feasibility
+    from swarm.geometry import coverage
+
+    sc = scenario_of(rec)
+    log = parse_run(rec)
+    if not log.targets:
+        raise LogError(f"{rec.path}: no targets recorded, nothing to verify")
+    core = CoordinatorCore(sc.mission())
+    opt = core.optimizer
+    free_area = sc.mission().free_area
+    for n, k in enumerate(log.steps):
+        if k != n:
+            return CheckResult(n, f"step {n}: no targets recorded (next recorded step is {k})")
+        t = log.targets[k]
+        states = log.states.get(k, {})
+        missing = [rid for rid in t.robot_ids if rid not in states]
+        if missing:
+            return CheckResult(n, f"step {k}: no state recorded for robot {missing[0]}")
+        ordered = [states[rid] for rid in t.robot_ids]
+        polygons = [s.polygon for s in ordered]
+        J_poly = coverage(polygons, free_area)
+        if J_poly != t.J:
+            return CheckResult(n, f"step {k}: recorded J {t.J!r} is not the coverage of the recorded polygons ({J_poly!r})")
+        x = np.array([s.pose for s in ordered], dtype=float)
+        opt.observe(k, x, t.J)
+        proposed = opt.propose(k, x, Feasibility(polygons, sc.radius))
+        for i, rid in enumerate(t.robot_ids):
+            if not np.array_equal(proposed[i], t.targets[i]):
+                return CheckResult(
+                    n, f"step {k}, robot {rid}: recorded target {t.targets[i].tolist()} but the optimizer proposes {proposed[i].tolist()}"
+                )
+    return CheckResult(len(log.steps))
+
+
+def summarize(rec: Recording) -> dict[str, Any]:
+    """What a person wants to know about a recording, as a dict (printed by ``swarm replay``)."""
+    log = parse_run(rec)
+    out: dict[str, Any] = {"file": str(rec.path), "complete": rec.complete, "messages": len(rec.messages)}
+    if not rec.complete:
+        out["recovered"] = f"recording cut short: recovered {len(rec.messages)} messages ({rec.bytes_read} bytes) up to the last whole record"
+    try:
+        sc = scenario_of(rec)
+        out["scenario"] = sc.name
+        out["algorithm"] = sc.optimizer.algorithm
+        out["seed"] = sc.seed
+        out["team"] = [{"id": r.id, "range": r.range} for r in sc.robots]
+    except LogError as exc:
+        out["scenario"] = f"unknown ({exc})"
+    steps = log.steps
+    out["steps"] = len(steps)
+    if steps:
+        J = [log.targets[k].J for k in steps]
+        best = int(np.argmax(J))
+        out["J"] = {"first": J[0], "best": J[best], "best_step": steps[best], "last": J[-1]}
+    dist: dict[str, float] = {}
+    last: dict[str, tuple[float, float]] = {}
+    for k in sorted(log.states):
+        for rid, st in log.states[k].items():
+            if rid in last:
+                dist[rid] = dist.get(rid, 0.0) + float(np.hypot(st.pose[0] - last[rid][0], st.pose[1] - last[rid][1]))
+            else:
+                dist.setdefault(rid, 0.0)
+            last[rid] = st.pose
+    out["distance_m"] = {rid: round(d, 3) for rid, d in sorted(dist.items())}
+    out["channels"] = dict(sorted(rec.topics().items()))
+    out["dropped"] = {"malformed": dict(log.malformed), "duplicates": log.duplicates}
+    for ev in log.events:
+        if ev.kind == "done" and ev.source == "coordinator" and ev.detail:
+            out["dropped"]["coordinator"] = ev.detail
+    out["lost"] = [{"robot": ev.robot_id, "step": ev.step} for ev in log.events if ev.kind == "lost"]
+    return out
+
+
+def publish(
+    rec: Recording,
+    bus: Bus,
+    *,
+    rate: float = 1.0,
+    topics: Sequence[str] = (),
+    start_s: float | None = None,
+    end_s: float | None = None,
+    run_id: str | None = None,
+    sleep: Callable[[float], None] = time.sleep,
+) -> int:
+    """Re-publish recorded messages in file order; returns how many were sent.
+
+    rate: 1 = the recorded pace, 2 = twice as fast, 0 = as fast as possible.
+    topics: key expressions to keep (default: all but liveliness records).
+    start_s/end_s: window in seconds from the first message.
+    run_id: replace the run id (second key chunk) so the replay runs in its own namespace.
+    """
+    msgs: list[Recorded] = [m for m in rec.messages if m.kind != "liveliness"]
+    if not msgs:
+        return 0
+    t0 = msgs[0].log_time
+    sent = 0
+    wall0 = time.monotonic()
+    for m in msgs:
+        rel = (m.log_time - t0) / 1e9
+        if start_s is not None and rel < start_s:
+            continue
+        if end_s is not None and rel > end_s:
+            break
+        if topics and not any(key_matches(t, m.topic) for t in topics):
+            continue
+        if rate > 0:
+            due = (rel - (start_s or 0.0)) / rate
+            ahead = due - (time.monotonic() - wall0)
+            if ahead > 0:
+                sleep(ahead)
+        key = m.topic
+        if run_id:
+            parts = key.split("/")
+            key = "/".join([parts[0], run_id, *parts[2:]])
+        bus.publish(key, m.data)
+        sent += 1
+    return sent

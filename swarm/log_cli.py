@@ -1,0 +1,139 @@
+"""Subcommands over recordings: replay (summary, --check, --publish) and report."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+__all__ = ["add_parsers", "dispatch", "replay_main", "report_main"]
+
+
+def replay_main(
+    log: Path,
+    *,
+    check: bool = False,
+    publish: bool = False,
+    rate: float = 1.0,
+    topics: list[str] | None = None,
+    start: float | None = None,
+    end: float | None = None,
+    run_id: str | None = None,
+    wait_for: str = "",
+    as_json: bool = False,
+    transport: Any = None,
+) -> int:
+    from logs import replay
+    from logs.reader import read_recording
+
+    rec = read_recording(log)
+    if not rec.complete:
+        print(f"{log}: recording cut short; recovered {len(rec.messages)} messages ({rec.bytes_read} bytes) up to the last whole record", file=sys.stderr)
+    if check:
+        result = replay.check(rec)
+        if result.ok:
+            print(f"verified {result.verified} steps")
+            return 0
+        print(f"{log}: verification failed after {result.verified} verified steps: {result.mismatch}")
+        return 1
+    if publish:
+        from transport.presence import wait_for_roles
+        from transport.zenoh_bus import ZenohBus
+
+        with ZenohBus(transport) as bus:
+            roles = [r for r in wait_for.split(",") if r]
+            target_run = run_id or (rec.messages[0].topic.split("/")[1] if rec.messages else "default")
+            wait_for_roles(bus, target_run, roles, 60.0, who="replay")
+            t0 = time.perf_counter()
+            n = replay.publish(rec, bus, rate=rate, topics=topics or (), start_s=start, end_s=end, run_id=run_id)
+        print(f"published {n} messages in {time.perf_counter() - t0:.2f} s")
+        return 0
+    summary = replay.summarize(rec)
+    if as_json:
+        print(json.dumps(summary, indent=1))
+    else:
+        _print_summary(summary)
+    return 0
+
+
+def _print_summary(s: dict[str, Any]) -> None:
+    print(f"{s['file']}: {s['messages']} messages{'' if s['complete'] else ' (recording cut short)'}")
+    if "recovered" in s:
+        print(f"  {s['recovered']}")
+    print(f"  scenario {s.get('scenario')}  algorithm {s.get('algorithm', '?')}  seed {s.get('seed', '?')}")
+    if "team" in s:
+        print("  team " + ", ".join(f"{r['id']} (r={r['range']:g} m)" for r in s["team"]))
+    print(f"  steps {s['steps']}")
+    if "J" in s:
+        J = s["J"]
+        print(f"  J first {J['first']:.4f}  best {J['best']:.4f} (step {J['best_step']})  last {J['last']:.4f}")
+    if s["distance_m"]:
+        print("  distance travelled: " + ", ".join(f"{rid} {d:.2f} m" for rid, d in s["distance_m"].items()))
+    print("  messages per channel:")
+    for topic, n in s["channels"].items():
+        print(f"    {n:7d}  {topic}")
+    print(f"  dropped: {s['dropped']}")
+    print(f"  robots lost: {s['lost'] or 'none'}")
+
+
+def report_main(log: Path, *, out: Path, animate: Path | None = None) -> list[Path]:
+    from logs.report import animate as make_gif
+    from logs.report import figure, load_run
+
+    run = load_run(log)
+    written = [figure(run, out)]
+    if animate is not None:
+        written.append(make_gif(run, animate))
+    for p in written:
+        print(f"wrote {p}")
+    return written
+
+
+def add_parsers(sub: Any) -> None:
+    from swarm.launcher_cli import add_transport_arguments
+
+    p = sub.add_parser("replay", help="summarise, verify (--check) or re-publish (--publish) a recording")
+    p.add_argument("log", type=Path, help="run.mcap")
+    p.add_argument("--check", action="store_true", help="re-derive every recorded target from the recorded inputs")
+    p.add_argument("--publish", action="store_true", help="put every recorded message back on the bus")
+    p.add_argument("--rate", type=float, default=1.0, help="with --publish: 1 = recorded pace, 0 = as fast as possible")
+    p.add_argument("--topics", action="append", metavar="KEYEXPR", help="with --publish: only these key expressions (repeatable)")
+    p.add_argument("--start", type=float, metavar="S", help="with --publish: skip the first S seconds")
+    p.add_argument("--end", type=float, metavar="S", help="with --publish: stop S seconds after the first message")
+    p.add_argument("--wait-for", default="", metavar="ROLES", help="with --publish: roles to see (liveliness) before starting, e.g. 'recorder'")
+    p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    add_transport_arguments(p)
+    p.set_defaults(run_id=None)
+
+    p = sub.add_parser("report", help="figure of a run (environment, trajectories, coverage, J curve)")
+    p.add_argument("log", type=Path, help="run.mcap or summary.json")
+    p.add_argument("-o", "--out", type=Path, required=True, help="figure file (.png, .svg, .pdf)")
+    p.add_argument("--animate", type=Path, metavar="GIF", help="also write an animation of the coverage")
+
+
+def dispatch(args: argparse.Namespace) -> int:
+    if args.command == "replay":
+        from swarm.launcher_cli import transport_options
+
+        if args.rate < 0:
+            from swarm.errors import SwarmError
+
+            raise SwarmError(f"--rate must be >= 0, got {args.rate}")
+        return replay_main(
+            args.log,
+            check=args.check,
+            publish=args.publish,
+            rate=args.rate,
+            topics=args.topics,
+            start=args.start,
+            end=args.end,
+            run_id=args.run_id,
+            wait_for=args.wait_for,
+            as_json=args.json,
+            transport=transport_options(args) if args.publish else None,
+        )
+    report_main(args.log, out=args.out, animate=args.animate)
+    return 0
