@@ -40,6 +40,9 @@ class Cli:
                 except subprocess.TimeoutExpired:
                     os.killpg(p.pid, signal.SIGKILL)
                     p.wait()
+            for pipe in (p.stdout, p.stderr):
+                if pipe is not None:
+                    pipe.close()
 
 
 @pytest.fixture
@@ -49,3 +52,17 @@ def cli() -> Iterator[Cli]:
         yield c
     finally:
         c.reap()
+
+
+@pytest.fixture(scope="session")
+def convex150(tmp_path_factory):
+    """One `swarm run convex --iterations 150 --seed 1 --out D` shared by the tests that read it."""
+    out = tmp_path_factory.mktemp("convex150") / "D"
+    proc = subprocess.run(
+        [sys.executable, "-m", "swarm", "run", "convex", "--iterations", "150", "--seed", "1", "--out", str(out)],
+        capture_output=True,
+        text=True,
+        timeout=240,
+        start_new_session=True,
+    )
+    return proc, out

@@ -19,25 +19,8 @@ from _procs import pid_alive, wait_until
 pytestmark = pytest.mark.integration
 
 
-@pytest.fixture(scope="module")
-def convex_run(tmp_path_factory):
-    """One `swarm run convex --iterations 150 --seed 1` shared by the assertions below."""
-    import subprocess
-    import sys
-
-    out = tmp_path_factory.mktemp("convex") / "D"
-    proc = subprocess.run(
-        [sys.executable, "-m", "swarm", "run", "convex", "--iterations", "150", "--seed", "1", "--out", str(out)],
-        capture_output=True,
-        text=True,
-        timeout=240,
-        start_new_session=True,
-    )
-    return proc, out
-
-
-def test_run_exits_0_and_writes_mcap_and_summary(convex_run):
-    proc, out = convex_run
+def test_run_exits_0_and_writes_mcap_and_summary(convex150):
+    proc, out = convex150
     assert proc.returncode == 0, proc.stderr
     assert (out / "run.mcap").stat().st_size > 0
     summary = json.loads((out / "summary.json").read_text())
@@ -50,16 +33,16 @@ def test_run_exits_0_and_writes_mcap_and_summary(convex_run):
     assert not [pid for pid in pids if pid_alive(pid)], "a child of swarm run survived it"
 
 
-def test_run_reproduces_sim_exactly(convex_run):
-    _, out = convex_run
+def test_run_reproduces_sim_exactly(convex150):
+    _, out = convex150
     summary = json.loads((out / "summary.json").read_text())
     sim = simulate(load_scenario("convex").replace(iterations=150, seed=1))
     np.testing.assert_allclose(summary["J"], sim.J, rtol=0, atol=1e-9)
     np.testing.assert_allclose(summary["positions"], sim.positions, rtol=0, atol=1e-9)
 
 
-def test_mcap_has_one_state_per_robot_per_step_and_the_scenario(convex_run):
-    _, out = convex_run
+def test_mcap_has_one_state_per_robot_per_step_and_the_scenario(convex150):
+    _, out = convex150
     with open(out / "run.mcap", "rb") as f:
         reader = make_reader(f)
         meta = {m.name: m.metadata for m in reader.iter_metadata()}
