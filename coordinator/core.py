@@ -33,6 +33,6 @@ class CoordinatorCore:
         polygons = [s.polygon for s in ordered]
         J = coverage(polygons, self.mission.free_area)
         self.optimizer.observe(k, x, J)
-        x_next = self.optimizer.propose(k, x, Feasibility(polygons, self.mission.radius))
+        x_next = self.optimizer.propose(k, x, Feasibility.for_mission(polygons, self.mission))
         self.J.append(J)
         return Targets(step=k, robot_ids=self.ids, targets=x_next, J=J, final=k + 1 >= self.iterations, t_ns=t_ns)

@@ -28,13 +28,19 @@ class Feasibility:
     A candidate position for robot i is feasible if it lies inside robot i's
     current visibility polygon shrunk by the body radius (so the straight path
     there is free and its surroundings were seen), and no two robots of a
-    candidate are closer than twice the radius.
+    candidate are closer than ``separation`` (default: twice the radius; see
+    :attr:`Mission.separation` for the margin kept under localisation noise).
 
-    polygons: one (n, 2) vertex array per robot, metres; radius: metres.
+    polygons: one (n, 2) vertex array per robot, metres; radius, separation: metres.
     """
 
-    def __init__(self, polygons: Sequence[np.ndarray], radius: float) -> None:
+    @classmethod
+    def for_mission(cls, polygons: Sequence[np.ndarray], mission: Mission) -> Feasibility:
+        return cls(polygons, mission.radius, separation=mission.separation)
+
+    def __init__(self, polygons: Sequence[np.ndarray], radius: float, *, separation: float | None = None) -> None:
         self.radius = radius
+        self.separation = 2.0 * radius if separation is None else separation
         self._safe: list[Polygon] = []
         for verts in polygons:
             poly = as_polygon(verts)
@@ -61,7 +67,7 @@ class Feasibility:
             diff = candidates[:, :, None, :] - candidates[:, None, :, :]
             d2 = np.einsum("nijk,nijk->nij", diff, diff)
             iu = np.triu_indices(m, k=1)
-            ok &= np.all(d2[:, iu[0], iu[1]] >= (2.0 * self.radius) ** 2, axis=1)
+            ok &= np.all(d2[:, iu[0], iu[1]] >= self.separation**2, axis=1)
         return ok
 
 

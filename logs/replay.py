@@ -121,7 +121,7 @@ def check(rec: Recording) -> CheckResult:
             return CheckResult(n, f"step {k}: recorded J {t.J!r} is not the coverage of the recorded polygons ({J_poly!r})")
         x = np.array([s.pose for s in ordered], dtype=float)
         opt.observe(k, x, t.J)
-        proposed = opt.propose(k, x, Feasibility(polygons, sc.radius))
+        proposed = opt.propose(k, x, Feasibility.for_mission(polygons, core.mission))
         for i, rid in enumerate(t.robot_ids):
             if not np.array_equal(proposed[i], t.targets[i]):
                 return CheckResult(

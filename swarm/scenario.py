@@ -79,6 +79,17 @@ class Mission:
     radius: float  # robot body radius, metres
     free_area: float  # square metres, the J normaliser
     bounds: tuple[float, float, float, float]  # (xmin, ymin, xmax, ymax) of the operating area, metres
+    pose_noise: float = 0.0  # std of each robot's localisation error, metres (the GPS spec)
+
+    @property
+    def separation(self) -> float:
+        """Minimum distance kept between reported positions, metres.
+
+        Twice the body radius, plus 4 standard deviations of the difference of
+        two robots' localisation errors (sqrt(2) * pose_noise per axis), so the
+        true separation stays above 2 * radius with overwhelming probability.
+        """
+        return 2.0 * self.radius + 4.0 * math.sqrt(2.0) * self.pose_noise
 
 
 @dataclass(frozen=True)
@@ -123,6 +134,7 @@ class Scenario:
             radius=self.radius,
             free_area=float(self.world().area),
             bounds=(float(xs.min()), float(ys.min()), float(xs.max()), float(ys.max())),
+            pose_noise=self.sensor.pose_noise,
         )
 
     def replace(self, **changes: Any) -> Scenario:

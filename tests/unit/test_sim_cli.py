@@ -1,0 +1,91 @@
+"""``swarm sim`` and ``swarm coverage`` through ``swarm.cli.main`` (in process)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from swarm import cli
+from swarm.scenario import load_scenario
+from swarm.sim import simulate
+
+SUMMARY_KEYS = {
+    "scenario",
+    "algorithm",
+    "seed",
+    "iterations",
+    "robots",
+    "J",
+    "J_true",
+    "positions",
+    "final_positions",
+    "wall_s",
+    "loop_s",
+}
+
+
+def test_sim_writes_summary(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "D"
+    assert cli.main(["sim", "convex", "--iterations", "20", "--seed", "1", "--out", str(out)]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert SUMMARY_KEYS <= set(summary) <= SUMMARY_KEYS | {"distance"}
+    assert (summary["scenario"], summary["algorithm"], summary["seed"], summary["iterations"]) == ("convex", "cao", 1, 20)
+    assert summary["robots"] == [{"id": f"r{i}", "range": 3.5} for i in range(1, 5)]
+    assert len(summary["J"]) == 20
+    assert len(summary["J_true"]) == 20
+    assert len(summary["positions"]) == 20
+    assert summary["final_positions"] == summary["positions"][-1]
+    np.testing.assert_array_equal(summary["positions"][0], load_scenario("convex").starts)
+    assert all(0.0 < j <= 1.0 for j in summary["J"])
+    assert summary["J"] == summary["J_true"]  # noiseless: what the coordinator measured is the truth
+    assert summary["loop_s"] <= summary["wall_s"]
+
+    # The same run in process gives the same numbers, bit for bit, through JSON.
+    again = simulate(load_scenario("convex").replace(iterations=20, seed=1))
+    assert again.J == summary["J"]
+    assert again.positions == summary["positions"]
+
+    captured = capsys.readouterr()
+    assert f"wrote {out / 'summary.json'}" in captured.out
+    assert "step 20/20" in captured.err  # progress goes to stderr
+
+
+def test_sim_overrides_algorithm(tmp_path: Path) -> None:
+    argv = ["sim", "convex", "--algorithm", "spsa", "--iterations", "6", "--seed", "3", "--out", str(tmp_path), "--quiet"]
+    assert cli.main(argv) == 0
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert (summary["algorithm"], summary["seed"], len(summary["J"])) == ("spsa", 3, 6)
+
+
+@pytest.mark.parametrize(
+    ("argv", "expect"),
+    [
+        (["sim", "convex", "--iterations", "0"], "--iterations: must be at least 1, got 0"),
+        (["sim", "no-such-scenario"], "no such file, and not a built-in scenario"),
+        (["coverage", "convex", "--positions", "1,1;2,2"], "expected 4 positions"),
+        (["coverage", "convex", "--positions", "1,1;2,2;3,x;4,4"], "position 3: expected 'x,y', got '3,x'"),
+        (["coverage", "convex", "--positions", "1,1;2,2;3,nan;4,4"], "position 3: not finite"),
+    ],
+)
+def test_user_errors_exit_2(tmp_path: Path, capsys: pytest.CaptureFixture[str], argv: list[str], expect: str) -> None:
+    if argv[0] == "sim":
+        argv = [*argv, "--out", str(tmp_path / "out"), "--quiet"]
+    assert cli.main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"swarm {argv[0]}: error: ")
+    assert expect in err
+    assert not (tmp_path / "out").exists()
+
+
+def test_coverage_prints_noiseless_J(capsys: pytest.CaptureFixture[str]) -> None:
+    assert cli.main(["coverage", "convex"]) == 0
+    at_start = json.loads(capsys.readouterr().out)
+    assert at_start["free_area"] == pytest.approx(100.0)
+    assert cli.main(["coverage", "convex", "--positions", "2.5,2.5;7.5,2.5;2.5,7.5;7.5,7.5"]) == 0
+    spread = json.loads(capsys.readouterr().out)
+    # r = 3.5 m discs on the four centroids miss only slivers at the quadrants'
+    # corners (3.54 m away); huddled at the start they overlap heavily.
+    assert spread["J"] > 0.97 > 0.5 > at_start["J"] > 0.0
