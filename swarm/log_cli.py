@@ -24,6 +24,7 @@ def replay_main(
     run_id: str | None = None,
     wait_for: str = "",
     as_json: bool = False,
+    export_foxglove: Path | None = None,
     transport: Any = None,
 ) -> int:
     from logs import replay
@@ -32,6 +33,12 @@ def replay_main(
     rec = read_recording(log)
     if not rec.complete:
         print(f"{log}: recording cut short; recovered {len(rec.messages)} messages ({rec.bytes_read} bytes) up to the last whole record", file=sys.stderr)
+    if export_foxglove is not None:
+        from logs.foxglove import export_foxglove as export
+
+        n = export(rec, export_foxglove)
+        print(f"wrote {n} Foxglove messages (/scene, /coverage) to {export_foxglove}")
+        return 0
     if check:
         result = replay.check(rec)
         if result.ok:
@@ -105,6 +112,7 @@ def add_parsers(sub: Any) -> None:
     p.add_argument("--end", type=float, metavar="S", help="with --publish: stop S seconds after the first message")
     p.add_argument("--wait-for", default="", metavar="ROLES", help="with --publish: roles to see (liveliness) before starting, e.g. 'recorder'")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    p.add_argument("--export-foxglove", type=Path, metavar="OUT", help="write OUT.mcap with JSON channels Foxglove displays")
     add_transport_arguments(p)
     p.set_defaults(run_id=None)
 
@@ -133,6 +141,7 @@ def dispatch(args: argparse.Namespace) -> int:
             run_id=args.run_id,
             wait_for=args.wait_for,
             as_json=args.json,
+            export_foxglove=args.export_foxglove,
             transport=transport_options(args) if args.publish else None,
         )
     report_main(args.log, out=args.out, animate=args.animate)
