@@ -24,7 +24,8 @@ DEFAULT_SCENARIO = "obstacles5"
 
 
 class Progress:
-    """Iteration / J progress on stderr: one rewritten line on a terminal, a line every 10% otherwise."""
+    """Iteration / J progress on stderr: one rewritten line on a terminal; otherwise a line
+    at the first step, every 10% and at least every 5 s."""
 
     def __init__(self, label: str, *, stream: object = None, enabled: bool = True) -> None:
         self.label = label
@@ -45,7 +46,8 @@ class Progress:
             self._last = now
             end = "\n" if done else ""
             print(f"\r{self.label}: step {k + 1}/{total}  J={J:.4f}{extra}  {now - self.t0:.1f}s   ", end=end, file=self.stream, flush=True)  # type: ignore[call-overload]
-        elif done or (k + 1) % max(1, total // 10) == 0:
+        elif done or k == 0 or (k + 1) % max(1, total // 10) == 0 or now - self._last >= 5.0:
+            self._last = now
             print(f"{self.label}: step {k + 1}/{total}  J={J:.4f}{extra}  {now - self.t0:.1f}s", file=self.stream, flush=True)  # type: ignore[call-overload]
 
 

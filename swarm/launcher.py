@@ -170,6 +170,7 @@ class Launcher:
     def _spawn(self, role: str, ident: str, argv: list[str]) -> Child:
         env = dict(os.environ)
         env.setdefault("PYTHONUNBUFFERED", "1")
+        env["SWARM_PARENT_PID"] = str(os.getpid())  # children stop if the launcher vanishes
         child = Child(role, ident, [sys.executable, "-m", *argv], self.out / "logs" / f"{role}-{ident}.log")
         child.start(env)
         self.children.append(child)
@@ -184,6 +185,7 @@ class Launcher:
 
     def start(self) -> None:
         """Open the hub, start the recorder, then the coordinator and the robots; wait until ready."""
+        self._old_handlers = _interrupt_on_termination()
         self.out.mkdir(parents=True, exist_ok=True)
         self.bus = ZenohBus(ZenohOptions(listen=[self.hub], config_file=self.zenoh_config))
         self.bus.subscribe(keys.targets(self.run_id), self.inbox.callback("targets"))
@@ -280,6 +282,9 @@ class Launcher:
             if self.bus is not None:
                 self.bus.close()
                 self.bus = None
+            for sig, handler in getattr(self, "_old_handlers", {}).items():
+                signal.signal(sig, handler)
+            self._old_handlers = {}
 
     def run(self) -> dict[str, Any]:
         t0 = time.perf_counter()
@@ -291,6 +296,40 @@ class Launcher:
         summary["wall_s"] = round(time.perf_counter() - t0, 4)
         (self.out / "summary.json").write_text(json.dumps(summary))
         return summary
+
+
+def _interrupt_on_termination() -> dict[int, Any]:
+    """Make SIGTERM and SIGHUP behave like Ctrl-C, so the children are reaped on them too."""
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        return {}
+
+    def interrupt(signum: int, frame: object) -> None:
+        raise KeyboardInterrupt
+
+    return {sig: signal.signal(sig, interrupt) for sig in (signal.SIGTERM, signal.SIGHUP)}
+
+
+def watch_parent() -> None:
+    """In a child: interrupt the main thread if the launcher that started us disappears.
+
+    Covers the one path the launcher cannot handle itself (it was SIGKILLed):
+    the child then shuts down as on Ctrl-C instead of running on as an orphan.
+    """
+    import threading
+
+    expected = os.environ.get("SWARM_PARENT_PID")
+    if not expected:
+        return
+
+    def watch() -> None:
+        while os.getppid() == int(expected):
+            time.sleep(0.5)
+        # To the main thread itself, so a blocking wait there is interrupted too.
+        signal.pthread_kill(threading.main_thread().ident or 0, signal.SIGINT)
+
+    threading.Thread(target=watch, name="parent-watch", daemon=True).start()
 
 
 def keys_safe(name: str) -> str:

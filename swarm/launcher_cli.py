@@ -94,6 +94,9 @@ def run_main(
 
 
 def robot_main(args: argparse.Namespace) -> int:
+    from swarm.launcher import watch_parent
+
+    watch_parent()
     from robot_agent.agent import RobotAgent
     from swarm.sim import make_robot
     from transport.zenoh_bus import ZenohBus
@@ -111,6 +114,9 @@ def robot_main(args: argparse.Namespace) -> int:
 
 
 def coordinator_main(args: argparse.Namespace) -> int:
+    from swarm.launcher import watch_parent
+
+    watch_parent()
     from coordinator.core import CoordinatorCore
     from coordinator.node import CoordinatorNode
     from transport.zenoh_bus import ZenohBus
@@ -132,6 +138,9 @@ def coordinator_main(args: argparse.Namespace) -> int:
 
 
 def record_main(args: argparse.Namespace) -> int:
+    from swarm.launcher import watch_parent
+
+    watch_parent()
     from logs.recorder import Recorder, default_metadata
     from transport.zenoh_bus import ZenohBus
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import queue
+import time
 from collections import Counter
 from typing import Any
 
@@ -25,7 +26,15 @@ class Inbox:
         return lambda key, payload: self._q.put((kind, (key, payload)))
 
     def get(self, timeout: float) -> tuple[str, Any] | None:
-        try:
-            return self._q.get(timeout=max(0.0, timeout))
-        except queue.Empty:
-            return None
+        """Next item, or None after ``timeout`` seconds.
+
+        Waits in short slices: a signal delivered to another thread (SIGINT to the
+        process group lands on any thread) is then acted on within 0.2 s.
+        """
+        deadline = time.monotonic() + max(0.0, timeout)
+        while True:
+            try:
+                return self._q.get(timeout=max(0.0, min(0.2, deadline - time.monotonic())))
+            except queue.Empty:
+                if time.monotonic() >= deadline:
+                    return None

@@ -2,20 +2,19 @@ import os
 import signal
 import subprocess
 import sys
+import threading
+import time
 from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
 
 
-class Cli:
-    """Runs `python -m swarm ...` as a subprocess in its own session; always reaped."""
+class Proc:
+    """A `python -m swarm ...` child whose output is collected as it comes."""
 
-    def __init__(self) -> None:
-        self.procs: list[subprocess.Popen[str]] = []
-
-    def start(self, *args: str, cwd: Path | None = None) -> subprocess.Popen[str]:
-        p = subprocess.Popen(
+    def __init__(self, args: list[str], cwd: Path | None) -> None:
+        self.popen = subprocess.Popen(
             [sys.executable, "-m", "swarm", *args],
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
@@ -23,13 +22,66 @@ class Cli:
             cwd=cwd,
             start_new_session=True,
         )
+        self.pid = self.popen.pid
+        self._out: list[str] = []
+        self._err: list[str] = []
+        self._threads = [
+            threading.Thread(target=self._drain, args=(self.popen.stdout, self._out), daemon=True),
+            threading.Thread(target=self._drain, args=(self.popen.stderr, self._err), daemon=True),
+        ]
+        for t in self._threads:
+            t.start()
+
+    @staticmethod
+    def _drain(pipe, sink: list[str]) -> None:
+        for line in pipe:
+            sink.append(line)
+        pipe.close()
+
+    @property
+    def stdout(self) -> str:
+        return "".join(self._out)
+
+    @property
+    def stderr(self) -> str:
+        return "".join(self._err)
+
+    @property
+    def returncode(self) -> int | None:
+        return self.popen.returncode
+
+    def poll(self) -> int | None:
+        return self.popen.poll()
+
+    def wait_for_output(self, text: str, timeout: float) -> None:
+        deadline = time.monotonic() + timeout
+        while text not in self.stderr + self.stdout:
+            if self.popen.poll() is not None or time.monotonic() > deadline:
+                raise AssertionError(f"never printed {text!r}; stderr so far:\n{self.stderr}")
+            time.sleep(0.05)
+
+    def wait(self, timeout: float) -> int:
+        rc = self.popen.wait(timeout=timeout)
+        for t in self._threads:
+            t.join(timeout=5)
+        return rc
+
+
+class Cli:
+    """Runs `python -m swarm ...` as subprocesses in their own sessions; always reaped."""
+
+    def __init__(self) -> None:
+        self.procs: list[Proc] = []
+
+    def start(self, *args: str, cwd: Path | None = None) -> Proc:
+        p = Proc(list(args), cwd)
         self.procs.append(p)
         return p
 
     def run(self, *args: str, timeout: float = 180, cwd: Path | None = None) -> subprocess.CompletedProcess[str]:
         p = self.start(*args, cwd=cwd)
-        out, err = p.communicate(timeout=timeout)
-        return subprocess.CompletedProcess(p.args, p.returncode, out, err)
+        p.wait(timeout)
+        return subprocess.CompletedProcess(p.popen.args, p.returncode, p.stdout, p.stderr)
 
     def reap(self) -> None:
         for p in self.procs:
@@ -39,10 +91,7 @@ class Cli:
                     p.wait(timeout=10)
                 except subprocess.TimeoutExpired:
                     os.killpg(p.pid, signal.SIGKILL)
-                    p.wait()
-            for pipe in (p.stdout, p.stderr):
-                if pipe is not None:
-                    pipe.close()
+                    p.wait(timeout=10)
 
 
 @pytest.fixture

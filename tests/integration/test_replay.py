@@ -65,7 +65,7 @@ def test_publish_loses_nothing(cli, convex150, tmp_path, rate):
         "--connect", f"tcp/127.0.0.1:{port}", "--wait-for", "recorder",
     )  # fmt: skip
     assert pub.returncode == 0, pub.stderr
-    recorder.wait(timeout=60)  # it stops by itself once the replayed "done" events are in
+    recorder.wait(60)  # it stops by itself once the replayed "done" events are in
     assert recorder.returncode == 0
     original = read_recording(out / "run.mcap")
     replayed = read_recording(copy)

@@ -74,32 +74,39 @@ def test_mcap_has_one_state_per_robot_per_step_and_the_scenario(convex150):
 
 def test_ctrl_c_stops_every_process(cli, tmp_path):
     proc = cli.start("run", "convex", "--iterations", "100000", "--out", str(tmp_path / "D"))
-    log_dir = tmp_path / "D" / "logs"
-    wait_until(lambda: len(list(log_dir.glob("robot-*.log"))) == 4, 60, "robots to be spawned")
-    time.sleep(2.0)  # let it get into the step loop
+    proc.wait_for_output("step 1/", 120)  # in the step loop
     children = [int(p) for p in subprocess.run(["pgrep", "-P", str(proc.pid)], capture_output=True, text=True).stdout.split()]
     assert len(children) == 6
     os.killpg(proc.pid, signal.SIGINT)  # what a terminal's Ctrl-C does to the foreground job
-    _, err = proc.communicate(timeout=60)
-    assert proc.returncode == 130, err
-    assert "Traceback" not in err
+    proc.wait(60)
+    assert proc.returncode == 130, proc.stderr
+    assert "Traceback" not in proc.stderr
     wait_until(lambda: not any(pid_alive(p) for p in children), 10, "children to be gone")
 
 
 def test_a_robot_that_dies_fails_the_run_cleanly_and_nothing_survives(cli, tmp_path):
     proc = cli.start("run", "convex", "--iterations", "100000", "--step-timeout", "2", "--out", str(tmp_path / "D"))
-    log = tmp_path / "D" / "logs" / "robot-r2.log"
-    wait_until(log.exists, 60, "robot r2 to start")
-    time.sleep(2.0)
+    proc.wait_for_output("step 1/", 120)
     children = [int(p) for p in subprocess.run(["pgrep", "-P", str(proc.pid)], capture_output=True, text=True).stdout.split()]
     r2 = int(subprocess.run(["pgrep", "-f", "robot_agent.*--id r2"], capture_output=True, text=True).stdout.split()[0])
     os.kill(r2, signal.SIGKILL)
-    _, err = proc.communicate(timeout=60)
+    proc.wait(60)
     assert proc.returncode != 0
-    assert "r2" in err and "Traceback" not in err
+    assert "r2" in proc.stderr and "Traceback" not in proc.stderr
     wait_until(lambda: not any(pid_alive(p) for p in children), 10, "children to be gone")
     # What was recorded up to the failure is still readable.
     from logs.reader import read_recording
 
     rec = read_recording(tmp_path / "D" / "run.mcap")
     assert sum(1 for m in rec.messages if m.kind == "targets") > 0
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGKILL])
+def test_children_do_not_outlive_a_terminated_or_killed_launcher(cli, tmp_path, sig):
+    proc = cli.start("run", "convex", "--iterations", "100000", "--out", str(tmp_path / "D"))
+    proc.wait_for_output("step 1/", 120)
+    children = [int(p) for p in subprocess.run(["pgrep", "-P", str(proc.pid)], capture_output=True, text=True).stdout.split()]
+    assert len(children) == 6
+    os.kill(proc.pid, sig)  # only the launcher: its children are in sessions of their own
+    proc.wait(60)
+    wait_until(lambda: not any(pid_alive(p) for p in children), 15, "children to be gone")
