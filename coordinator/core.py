@@ -6,7 +6,8 @@ never the map: J and feasibility come from the polygons the robots report.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+import dataclasses
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 
@@ -21,13 +22,34 @@ __all__ = ["CoordinatorCore"]
 class CoordinatorCore:
     def __init__(self, mission: Mission, optimizer: Optimizer | None = None) -> None:
         self.mission = mission
-        self.ids = tuple(r.id for r in mission.robots)
+        self.ids = tuple(r.id for r in mission.robots)  # the team of the current step, mission order
         self.optimizer = optimizer or make_optimizer(mission)
         self.iterations = mission.optimizer.iterations
         self.J: list[float] = []
+        self.team_changes = 0
+
+    def set_team(self, ids: Sequence[str]) -> bool:
+        """Change the team (a robot lost or (re)joined); True if it changed.
+
+        The optimizer's dimension is 2 x team size, so it is rebuilt for the new
+        team and starts a fresh window; its random streams are keyed by robot id
+        and step, so the rebuilt optimizer is as reproducible as the first.
+        """
+        wanted = set(ids)
+        unknown = wanted - {r.id for r in self.mission.robots}
+        if unknown:
+            raise ValueError(f"robots {sorted(unknown)} are not in the mission's team")
+        new = tuple(r.id for r in self.mission.robots if r.id in wanted)
+        if new == self.ids:
+            return False
+        sub = dataclasses.replace(self.mission, robots=tuple(r for r in self.mission.robots if r.id in wanted))
+        self.optimizer = make_optimizer(sub)
+        self.ids = new
+        self.team_changes += 1
+        return True
 
     def step(self, k: int, states: Mapping[str, RobotState], *, t_ns: int = 0) -> Targets:
-        """One CAO step from every robot's state for step k."""
+        """One CAO step from the state of every robot of the current team for step k."""
         ordered = [states[rid] for rid in self.ids]
         x = np.array([s.pose for s in ordered], dtype=float)  # (M, 2) metres
         polygons = [s.polygon for s in ordered]

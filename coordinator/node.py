@@ -46,6 +46,7 @@ class CoordinatorNode:
         startup_timeout: float = 60.0,
         step_timeout: float = 30.0,
         clock: Clock | None = None,
+        start_step: int = 0,
     ) -> None:
         self.core = core
         self.bus = bus
@@ -60,7 +61,10 @@ class CoordinatorNode:
         self._states: dict[int, dict[str, RobotState]] = defaultdict(dict)
         self._ready: set[str] = set()
         self._alive: set[str] = set()  # robots whose liveliness token is seen
-        self._decided = -1  # last step whose targets were published
+        self._decided = start_step - 1  # last step whose targets were published
+        self.start_step = start_step
+        self.active: list[str] = list(core.ids)  # the team expected at the next step
+        self._announced_lost: set[str] = set()
 
     def _event(self, kind: str, step: int = -1, detail: str = "", robot_id: str = "") -> None:
         ev = Event(kind=kind, source="coordinator", robot_id=robot_id, step=step, detail=detail, t_ns=self.clock.now_ns())
@@ -71,7 +75,12 @@ class CoordinatorNode:
         if kind == "alive":
             parsed = keys.parse_alive(key)
             if parsed is not None and parsed[0] == "robot" and parsed[1] in self.team:
-                (self._alive.add if payload else self._alive.discard)(parsed[1])
+                rid = parsed[1]
+                (self._alive.add if payload else self._alive.discard)(rid)
+                if not payload and rid in self.active and rid not in self._announced_lost:
+                    # Said at once, with the step in progress: the log shows when coverage dropped.
+                    self._event("lost", step=self._decided + 1, robot_id=rid, detail="liveliness token gone")
+                    self._announced_lost.add(rid)
             return
         if kind == "event":
             try:
@@ -98,6 +107,37 @@ class CoordinatorNode:
             return
         self._states[st.step][st.robot_id] = st
 
+    def _gather(self, k: int) -> list[str]:
+        """Wait for step k's states from every live member of the team; returns the step's team.
+
+        A robot whose token vanished is lost; one that sent nothing within the
+        step timeout is stale and the step goes on without it; a robot of the
+        mission that is not in the team but sent a state for step k (it joined or
+        came back) is admitted. All three are announced as events.
+        """
+        deadline = time.monotonic() + self.step_timeout
+        while True:
+            got = self._states[k]
+            pending = [r for r in self.active if r not in got and r in self._alive]
+            if not pending or not self._pump(deadline):
+                break
+        got = self._states[k]
+        for r in self.active:
+            if r not in got:
+                if r in self._alive:
+                    self._event("stale", step=k, robot_id=r, detail=f"no state within {self.step_timeout:g} s")
+                elif r not in self._announced_lost:
+                    self._event("lost", step=k, robot_id=r, detail="liveliness token gone")
+                self._announced_lost.discard(r)
+        for r in got:
+            if r not in self.active:
+                self._event("joined", step=k, robot_id=r, detail="admitted")
+        team = [r.id for r in self.core.mission.robots if r.id in got]
+        if not team:
+            raise SwarmError(f"coordinator: no robot left at step {k}")
+        self.active = team
+        return team
+
     def _pump(self, deadline: float) -> bool:
         """Handle one inbox item; False once the deadline has passed."""
         item = self.inbox.get(deadline - time.monotonic())
@@ -122,18 +162,20 @@ class CoordinatorNode:
             # subscriber and travels in order with it. Seeing both means the
             # targets will reach it.
             deadline = time.monotonic() + self.startup_timeout
-            while not (self._ready == self.team and self.team <= self._alive):
+            while self.start_step == 0 and not (self._ready == self.team and self.team <= self._alive):
                 if not self._pump(deadline):
                     missing = ", ".join(sorted(self.team - (self._ready & self._alive)))
                     raise SwarmError(f"coordinator: robots {missing} not ready within {self.startup_timeout:g} s")
+            while self.start_step > 0 and not set(self.active) <= self._alive:
+                if not self._pump(deadline):
+                    break  # resuming: go on with the robots that are still there
             self._event("ready", detail=f"team of {len(self.team)} ready")
-            for k in range(self.core.iterations):
-                deadline = time.monotonic() + self.step_timeout
-                while len(self._states[k]) < len(self.team):
-                    if not self._pump(deadline):
-                        missing = ", ".join(sorted(self.team - set(self._states[k])))
-                        raise StepTimeout(f"coordinator: no state from {missing} for step {k} within {self.step_timeout:g} s")
-                targets = self.core.step(k, self._states.pop(k), t_ns=self.clock.now_ns())
+            for k in range(self.start_step, self.core.iterations):
+                team = self._gather(k)
+                if self.core.set_team(team):
+                    self._event("team", step=k, detail=",".join(team))
+                targets = self.core.step(k, {r: self._states[k][r] for r in team}, t_ns=self.clock.now_ns())
+                self._states.pop(k, None)
                 self._decided = k
                 self.bus.publish(keys.targets(self.run_id), targets.to_msgpack())
                 self.stats.steps = k + 1

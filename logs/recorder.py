@@ -5,8 +5,9 @@ schema per message type (chosen by key: robot states, targets, events); log
 time is the receive time and publish time the sender's ``t_ns`` when the
 message decodes (the receive time otherwise; undecodable bytes are still
 recorded raw, on their channel). Liveliness changes are recorded too, on
-``swarm/<run>/alive/...`` channels. Chunks are small (64 KiB) so a recorder
-killed mid-run loses at most about a second of traffic.
+``swarm/<run>/alive/...`` channels. Chunks end at 64 KiB or every half
+second, whichever comes first, so a recorder killed mid-run loses at most
+about half a second of traffic and a live file can be read up to that point.
 """
 
 from __future__ import annotations
@@ -34,6 +35,7 @@ __all__ = ["Recorder", "schema_for_key", "PROFILE", "LIVELINESS_SCHEMA"]
 
 PROFILE = "swarm-coverage"
 CHUNK_SIZE = 64 * 1024
+FLUSH_S = 0.5  # seconds between forced chunk ends
 LIVELINESS_SCHEMA = {
     "$schema": "https://json-schema.org/draft/2020-12/schema",
     "title": "swarm.Liveliness",
@@ -89,6 +91,10 @@ class Recorder:
     def stop(self) -> None:
         self._stop.set()
 
+    def _finished(self, coordinator_done: bool, done: set[str], live: set[str]) -> bool:
+        """The run is over once the coordinator is done and every robot still alive said so too."""
+        return self.until_done is not None and coordinator_done and (len(done) >= self.until_done or live <= done)
+
     def _channel(self, key: str) -> int:
         cid = self._channels.get(key)
         if cid is None:
@@ -130,6 +136,7 @@ class Recorder:
         ]
         token = self.bus.declare_token(keys.alive(self.run_id, "recorder"))
         done_robots: set[str] = set()
+        live_robots: set[str] = set()
         coordinator_done = False
         old = _install_sigterm()
         try:
@@ -137,14 +144,25 @@ class Recorder:
                 keys.event(self.run_id, "recorder"),
                 Event(kind="ready", source="recorder", detail=str(self.path), t_ns=self.clock.now_ns()).to_msgpack(),
             )
+            last_flush = time.monotonic()
             while not self._stop.is_set():
                 item = self.inbox.get(0.2)
+                if time.monotonic() - last_flush >= FLUSH_S:
+                    # Close the chunk in progress: a recorder killed now loses at most FLUSH_S of traffic.
+                    with self._lock:
+                        self._writer.flush()
+                    last_flush = time.monotonic()
                 if item is None:
                     continue
                 kind, (key, value, recv_ns) = item
                 if kind == "alive":
                     payload = msgpack.packb({"alive": bool(value), "t_ns": recv_ns})
                     self._write(key, payload, recv_ns)
+                    parsed = keys.parse_alive(key)
+                    if parsed and parsed[0] == "robot" and parsed[1]:
+                        (live_robots.add if value else live_robots.discard)(parsed[1])
+                    if self._finished(coordinator_done, done_robots, live_robots):
+                        break
                     continue
                 self._write(key, value, recv_ns)
                 if self.until_done is not None and schema_for_key(key) == "event":
@@ -159,7 +177,7 @@ class Recorder:
                                 break
                         elif ev.source != "recorder":
                             done_robots.add(ev.source)
-                    if coordinator_done and len(done_robots) >= self.until_done:
+                    if self._finished(coordinator_done, done_robots, live_robots):
                         break
         except KeyboardInterrupt:
             pass

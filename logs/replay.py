@@ -93,8 +93,14 @@ class CheckResult:
         return self.mismatch is None
 
 
-def check(rec: Recording) -> CheckResult:
-    """Re-derive every recorded decision from the recorded inputs; stop at the first difference."""
+def _replay_into(rec: Recording) -> tuple[Any, CheckResult]:
+    """Feed a recording's steps to a fresh coordinator core; stop at the first difference.
+
+    Returns the core (its optimizer now in the state it was in after the last
+    verified step) and what was verified. For every step: the team is the
+    recorded one, the recorded J must be the coverage of the recorded polygons,
+    and the optimizer must propose exactly the recorded targets.
+    """
     from coordinator.core import CoordinatorCore
     from coordinator.optimizer import Feasibility
     from swarm.geometry import coverage
@@ -104,30 +110,53 @@ def check(rec: Recording) -> CheckResult:
     if not log.targets:
         raise LogError(f"{rec.path}: no targets recorded, nothing to verify")
     core = CoordinatorCore(sc.mission())
-    opt = core.optimizer
-    free_area = sc.mission().free_area
     for n, k in enumerate(log.steps):
         if k != n:
-            return CheckResult(n, f"step {n}: no targets recorded (next recorded step is {k})")
+            return core, CheckResult(n, f"step {n}: no targets recorded (next recorded step is {k})")
         t = log.targets[k]
         states = log.states.get(k, {})
         missing = [rid for rid in t.robot_ids if rid not in states]
         if missing:
-            return CheckResult(n, f"step {k}: no state recorded for robot {missing[0]}")
+            return core, CheckResult(n, f"step {k}: no state recorded for robot {missing[0]}")
+        try:
+            core.set_team(t.robot_ids)
+        except ValueError as exc:
+            return core, CheckResult(n, f"step {k}: {exc}")
         ordered = [states[rid] for rid in t.robot_ids]
         polygons = [s.polygon for s in ordered]
-        J_poly = coverage(polygons, free_area)
+        J_poly = coverage(polygons, core.mission.free_area)
         if J_poly != t.J:
-            return CheckResult(n, f"step {k}: recorded J {t.J!r} is not the coverage of the recorded polygons ({J_poly!r})")
+            return core, CheckResult(n, f"step {k}: recorded J {t.J!r} is not the coverage of the recorded polygons ({J_poly!r})")
         x = np.array([s.pose for s in ordered], dtype=float)
-        opt.observe(k, x, t.J)
-        proposed = opt.propose(k, x, Feasibility.for_mission(polygons, core.mission))
+        core.optimizer.observe(k, x, t.J)
+        proposed = core.optimizer.propose(k, x, Feasibility.for_mission(polygons, core.mission))
+        core.J.append(t.J)
         for i, rid in enumerate(t.robot_ids):
             if not np.array_equal(proposed[i], t.targets[i]):
-                return CheckResult(
+                return core, CheckResult(
                     n, f"step {k}, robot {rid}: recorded target {t.targets[i].tolist()} but the optimizer proposes {proposed[i].tolist()}"
                 )
-    return CheckResult(len(log.steps))
+    return core, CheckResult(len(log.steps))
+
+
+def check(rec: Recording) -> CheckResult:
+    """Re-derive every recorded decision from the recorded inputs; stop at the first difference."""
+    return _replay_into(rec)[1]
+
+
+def rebuild(rec: Recording) -> tuple[Any, int]:
+    """A coordinator core in the state the recorded coordinator left it, and the next step.
+
+    For ``swarm coordinator --resume``: the optimizer is rebuilt by replaying
+    every recorded step (and checking it), so the resumed run continues the
+    same J sequence. Raises LogError if the recording does not verify.
+    """
+    core, result = _replay_into(rec)
+    if not result.ok:
+        raise LogError(f"{rec.path}: cannot resume from a recording that does not verify: {result.mismatch}")
+    if parse_run(rec).targets[result.verified - 1].final:
+        raise LogError(f"{rec.path}: the recorded run already finished (step {result.verified - 1} was final)")
+    return core, result.verified
 
 
 def summarize(rec: Recording) -> dict[str, Any]:

@@ -14,6 +14,7 @@ from typing import Protocol
 
 import numpy as np
 
+from coordinator.optimizer import Feasibility
 from robot_agent.core import RobotCore
 from swarm.clock import Clock, SystemClock
 from swarm.errors import ProtocolError
@@ -54,10 +55,16 @@ class RobotAgent:
         clock: Clock | None = None,
         linger: float = 5.0,
         resend_ready: float = 3.0,
+        join: bool = False,
+        radius: float = 0.15,
     ) -> None:
         self.core = core
         self.linger = linger  # at most this long waiting for the recorder to leave at the end
         self.resend_ready = resend_ready
+        self.join = join  # joining a run in progress: wait for any targets first
+        self.radius = radius  # body radius, for the robot's own safety check of its targets
+        self.waiting = False  # no coordinator alive
+        self._state_bytes = b""
         self.bus = bus
         self.run_id = run
         self.id = core.robot_id
@@ -77,46 +84,88 @@ class RobotAgent:
         self.bus.publish(keys.event(self.run_id, self.id), ev.to_msgpack())
 
     def run(self) -> int:
-        """Run until the coordinator's final targets; returns the number of steps taken."""
-        subs = [self.bus.subscribe(keys.targets(self.run_id), self.inbox.callback("targets"))]
+        """Run until the coordinator's final targets; returns the number of steps taken.
+
+        Lockstep: publish the state for step k, wait for the targets of step k (or
+        a later step, if this robot was left behind), act if this robot is in
+        that step's team, then sense and publish step (targets.step + 1). A robot
+        started with ``join`` waits for any targets to learn the current step.
+        While no coordinator is alive it holds position and reports ``waiting``;
+        when one appears it re-publishes its state so the new one can decide.
+        """
+        subs = [
+            self.bus.subscribe(keys.targets(self.run_id), self.inbox.callback("targets")),
+            self.bus.watch_tokens(keys.alive(self.run_id, "coordinator"), self.inbox.callback("coordinator")),
+        ]
         if self.planner is not None:
             subs.append(self.bus.subscribe(keys.robot_states(self.run_id), self.inbox.callback("state")))
         token = self.bus.declare_token(keys.alive(self.run_id, "robot", self.id))
         try:
             wait_for_roles(self.bus, self.run_id, self.wait_for, self.startup_timeout, who=f"robot {self.id}")
-            self._event("ready", detail=f"{len(self.wait_for)} peers seen")
-            k = 0
+            self._event("joined" if self.join else "ready", detail=f"{len(self.wait_for)} peers seen")
+            k: int | None = None if self.join else 0
+            state = self._publish_state(0) if k == 0 else None
             while True:
-                state = self.core.sense(k)
-                self.bus.publish(keys.robot_state(self.run_id, self.id), state.to_msgpack())
-                local = self._plan(k, state) if self.planner is not None else None
-                targets = self._await_targets(k)
-                self.steps_done = k + 1
+                local = self._plan(k, state) if self.planner is not None and state is not None and k is not None else None
+                targets = self._await_targets(k, state)
+                if state is not None and targets.step == k:
+                    self.steps_done += 1
+                    if not targets.final and self.id in targets.robot_ids:
+                        self._act(targets, local, state)
                 if targets.final:
-                    self._event("done", step=k, detail=f"{k + 1} steps, {self.core.distance:.3f} m driven")
+                    self._event("done", step=targets.step, detail=f"{self.steps_done} steps, {self.core.distance:.3f} m driven")
                     if "recorder" in self.wait_for:
                         wait_for_departure(self.bus, self.run_id, "recorder", self.linger)
-                    return k + 1
-                if local is not None:
-                    self.core.act(Targets(step=k, robot_ids=(self.id,), targets=np.asarray(local)[None], J=targets.J))
-                else:
-                    self.core.act(targets)
-                k += 1
+                    return self.steps_done
+                k = targets.step + 1
+                state = self._publish_state(k)
         finally:
             for s in subs:
                 s.close()
             token.close()
 
-    def _await_targets(self, k: int) -> Targets:
+    def _publish_state(self, k: int) -> RobotState:
+        state = self.core.sense(k)
+        self._state_bytes = state.to_msgpack()
+        self.bus.publish(keys.robot_state(self.run_id, self.id), self._state_bytes)
+        return state
+
+    def _act(self, targets: Targets, local: np.ndarray | None, state: RobotState) -> None:
+        """Move to this robot's target, unless it is not safe by the robot's own sensing.
+
+        The coordinator's feasibility rule is re-checked here on the robot's own
+        polygon (the same bytes the coordinator used, so genuine targets always
+        pass): a spoofed or corrupted target cannot drive the robot into
+        something it has not seen to be free.
+        """
+        target = np.asarray(local) if local is not None else targets.target_for(self.id)
+        if target is None:
+            return
+        safe = Feasibility([state.polygon], self.radius)
+        here = np.asarray(state.pose)
+        if not np.array_equal(target, here) and not safe.robot_ok(0, np.asarray(target, dtype=float)[None])[0]:
+            self.drops["unsafe_target"] += 1
+            return
+        self.core.act(Targets(step=targets.step, robot_ids=(self.id,), targets=np.asarray(target, dtype=float)[None], J=targets.J))
+
+    def _await_targets(self, k: int | None, state: RobotState | None) -> Targets:
+        first = k is None or k == 0
         while True:
-            # Until the first targets arrive, repeat "ready" now and then: a peer that
-            # joined the mesh late may have missed it (the coordinator ignores repeats).
-            item = self.inbox.get(self.resend_ready if k == 0 else 3600.0)
+            item = self.inbox.get(self.resend_ready if first else 3600.0)
             if item is None:
-                if k == 0:
+                if first and k == 0:
+                    # A peer that joined the mesh late may have missed "ready" (repeats are ignored).
                     self._event("ready", detail="repeated: no targets yet")
                 continue
             kind, (key, payload) = item
+            if kind == "coordinator":
+                if not payload:
+                    self.waiting = True
+                    self._event("waiting", step=k if k is not None else -1, detail="coordinator lost: holding position")
+                elif self.waiting and state is not None:
+                    self.waiting = False
+                    self.bus.publish(keys.robot_state(self.run_id, self.id), self._state_bytes)
+                continue
             if kind != "targets":
                 continue  # neighbour states arriving after planning: not needed any more
             try:
@@ -124,9 +173,11 @@ class RobotAgent:
             except ProtocolError as exc:
                 self.drops[f"malformed:{exc.reason}"] += 1
                 continue
-            if msg.step != k:
-                self.drops["late" if msg.step < k else "future"] += 1
+            if k is not None and msg.step < k:
+                self.drops["late"] += 1
                 continue
+            if k is not None and msg.step > k:
+                self.drops["left_behind"] += 1  # this robot missed step k: resynchronise
             return msg
 
     def _plan(self, k: int, own: RobotState) -> np.ndarray | None:

@@ -31,6 +31,7 @@ from swarm.scenario import Scenario
 from transport import keys
 from transport.inbox import Inbox
 from transport.messages import Event, ProtocolError, RobotState, Targets, decode
+from transport.security import SecureConfig
 from transport.zenoh_bus import ZenohBus, ZenohOptions
 
 __all__ = ["Launcher", "Child", "free_port", "summary_from_recording", "LaunchError"]
@@ -132,6 +133,7 @@ class Launcher:
     step_timeout: float = 30.0
     startup_timeout: float = 60.0
     zenoh_config: Path | None = None
+    secure: Path | None = None  # a 'swarm certs' directory: mutual TLS + access control, one certificate per process
     progress: Callable[[int, int, float, str], None] | None = None
     warn: Callable[[str], None] = field(default=lambda msg: print(f"swarm run: warning: {msg}", file=sys.stderr))
     children: list[Child] = field(default_factory=list)
@@ -140,6 +142,8 @@ class Launcher:
     J: list[float] = field(default_factory=list)  # live, from the targets seen
 
     def __post_init__(self) -> None:
+        self._reported: list[Child] = []
+        self.last_step = -1  # newest step whose targets were seen (live)
         self.port = self.port or free_port()
         self.run_id = self.run_id or f"{keys_safe(self.scenario.name)}-{secrets.token_hex(3)}"
         self.inbox = Inbox()
@@ -147,7 +151,7 @@ class Launcher:
 
     @property
     def hub(self) -> str:
-        return f"tcp/127.0.0.1:{self.port}"
+        return f"{'tls' if self.secure else 'tcp'}/127.0.0.1:{self.port}"
 
     @property
     def mcap_path(self) -> Path:
@@ -165,13 +169,15 @@ class Launcher:
         ]  # fmt: skip
         if self.zenoh_config:
             args += ["--zenoh-config", str(self.zenoh_config)]
+        if self.secure:
+            args += ["--secure", str(self.secure)]  # each child presents its own certificate (by role, robots by id)
         return args
 
-    def _spawn(self, role: str, ident: str, argv: list[str]) -> Child:
+    def _spawn(self, role: str, ident: str, argv: list[str], *, suffix: str = "") -> Child:
         env = dict(os.environ)
         env.setdefault("PYTHONUNBUFFERED", "1")
         env["SWARM_PARENT_PID"] = str(os.getpid())  # children stop if the launcher vanishes
-        child = Child(role, ident, [sys.executable, "-m", *argv], self.out / "logs" / f"{role}-{ident}.log")
+        child = Child(role, ident, [sys.executable, "-m", *argv], self.out / "logs" / f"{role}-{ident}{suffix}.log")
         child.start(env)
         self.children.append(child)
         return child
@@ -187,10 +193,13 @@ class Launcher:
         """Open the hub, start the recorder, then the coordinator and the robots; wait until ready."""
         self._old_handlers = _interrupt_on_termination()
         self.out.mkdir(parents=True, exist_ok=True)
-        self.bus = ZenohBus(ZenohOptions(listen=[self.hub], config_file=self.zenoh_config))
+        self.bus = ZenohBus(
+            ZenohOptions(listen=[self.hub], config_file=self.zenoh_config, secure=SecureConfig.load(self.secure, "launcher", self.run_id) if self.secure else None)
+        )
         self.bus.subscribe(keys.targets(self.run_id), self.inbox.callback("targets"))
         self.bus.subscribe(keys.events(self.run_id), self.inbox.callback("event"))
         self.bus.subscribe(keys.robot_states(self.run_id), self._on_state)
+        self.bus.subscribe(keys.targets(self.run_id), self._on_targets)
         self.bus.watch_tokens(keys.alive_all(self.run_id), lambda k, up: self.inbox.put("alive", (k, up)))
         m = len(self.scenario.robots)
         common = self._common()
@@ -204,6 +213,12 @@ class Launcher:
             self._spawn("robot", r.id, ["robot_agent", *common, "--id", r.id, "--wait-for", "coordinator,recorder", *timeouts])
         self._wait_event(lambda ev: ev.kind == "ready" and ev.source == "coordinator", f"the coordinator and {m} robots to be ready")
 
+    def _on_targets(self, key: str, payload: bytes) -> None:
+        try:
+            self.last_step = max(self.last_step, Targets.from_msgpack(payload).step)
+        except ProtocolError:
+            pass
+
     def _on_state(self, key: str, payload: bytes) -> None:
         try:
             st = RobotState.from_msgpack(payload)
@@ -212,9 +227,25 @@ class Launcher:
         self.states[st.robot_id] = st
 
     def _check_children(self) -> None:
+        """A failed coordinator ends the run; a robot or the recorder dying is reported and survived."""
         for c in self.children:
-            if c.proc is not None and c.proc.poll() not in (None, 0):
-                raise LaunchError(f"{c.role} {c.id} (pid {c.pid}) exited with status {c.proc.returncode}; its log {c.log_path}:\n{c.tail()}")
+            if c.proc is None or c.proc.poll() in (None, 0) or c in self._reported:
+                continue
+            what = f"{c.role} {c.id} (pid {c.pid}) exited with status {c.proc.returncode}"
+            if c.role == "coordinator":
+                raise LaunchError(f"{what}; its log {c.log_path}:\n{c.tail()}")
+            self._reported.append(c)
+            self.warn(f"{what}; the run goes on without it" + (" (the recording stops here)" if c.role == "recorder" else ""))
+
+    def spawn_robot(self, robot_id: str, *, join: bool = True) -> Child:
+        """Start (another) agent process for a robot of the team, e.g. one rejoining after a crash."""
+        if robot_id not in self.scenario.ids:
+            raise LaunchError(f"robot {robot_id!r} is not in the team ({', '.join(self.scenario.ids)})")
+        extra = ["--join"] if join else []
+        n = sum(1 for c in self.children if c.role == "robot" and c.id == robot_id)
+        return self._spawn(
+            "robot", robot_id, ["robot_agent", *self._common(), "--id", robot_id, "--wait-for", "coordinator,recorder", *extra], suffix=f".{n}" if n else ""
+        )
 
     def _handle(self, item: tuple[str, Any]) -> Event | None:
         kind, value = item

@@ -25,15 +25,36 @@ def add_transport_arguments(p: argparse.ArgumentParser, *, listen_default: str =
     g.add_argument("--connect", action="append", metavar="ENDPOINT", default=[], help="Zenoh endpoint to connect to (repeatable)")
     g.add_argument("--zenoh-config", type=Path, metavar="FILE", help="Zenoh JSON5 config applied before these options")
     g.add_argument("--run-id", default="default", help="namespace of the run's key expressions (default: 'default')")
+    g.add_argument(
+        "--secure", type=Path, metavar="DIR", help="mutual TLS and access control with the certificates in DIR (see 'swarm certs'); endpoints become tls/..."
+    )
     p.set_defaults(_listen_default=listen_default)
 
 
-def transport_options(args: argparse.Namespace, *, mode: str = "peer") -> Any:
+# The certificate (common name) each subcommand presents with --secure; a robot presents its --id.
+_IDENTITY = {"coordinator": "coordinator", "record": "recorder", "router": "router", "replay": "replay"}
+
+
+def transport_options(args: argparse.Namespace, *, mode: str = "peer", identity: str | None = None) -> Any:
+    """The subcommand's :class:`ZenohOptions`; with ``--secure DIR`` as ``identity`` (default: by subcommand)."""
     from transport.zenoh_bus import ZenohOptions
 
     if args.zenoh_config is not None and not args.zenoh_config.exists():
         raise SwarmError(f"--zenoh-config {args.zenoh_config}: no such file")
-    return ZenohOptions(listen=args.listen or [args._listen_default], connect=args.connect, mode=mode, config_file=args.zenoh_config)
+    listen_default = args._listen_default
+    secure = None
+    if getattr(args, "secure", None) is not None:
+        from transport.security import SecureConfig
+
+        command = getattr(args, "command", None)
+        name = identity or (args.id if command == "robot" else _IDENTITY.get(command or ""))
+        if name is None:
+            raise SwarmError(f"--secure: no identity for 'swarm {command}'")
+        if args.run_id is None:
+            raise SwarmError("--secure: give --run-id, the run whose access rules apply")
+        secure = SecureConfig.load(args.secure, name, _check_run_id(args.run_id))
+        listen_default = "tls/" + listen_default.removeprefix("tcp/")
+    return ZenohOptions(listen=args.listen or [listen_default], connect=args.connect, mode=mode, config_file=args.zenoh_config, secure=secure)
 
 
 def _overrides(p: argparse.ArgumentParser) -> None:
@@ -72,19 +93,31 @@ def run_main(
     port: int = 0,
     step_timeout: float = 30.0,
     zenoh_config: Path | None = None,
+    secure: Path | None = None,
     quiet: bool = False,
 ) -> dict[str, Any]:
-    """``swarm run``: the multi-process swarm; writes ``out/run.mcap`` and ``out/summary.json``."""
+    """``swarm run``: the multi-process swarm; writes ``out/run.mcap`` and ``out/summary.json``.
+
+    secure: a ``swarm certs`` directory; every process then talks mutual TLS
+    under access control, each with its own certificate.
+    """
     from swarm.cli import Progress, default_out_dir
     from swarm.launcher import Launcher
 
     sc = load_scenario(scenario).replace(algorithm=algorithm, iterations=iterations, seed=seed)
+    if secure is not None:
+        from transport.security import SecureConfig, SecurityError
+
+        admitted = SecureConfig.load(secure, "launcher", "default").robots
+        missing = [rid for rid in sc.ids if rid not in admitted]
+        if missing:
+            raise SecurityError(f"--secure {secure}: no certificate for robot {', '.join(missing)} (add it with 'swarm certs {secure} --robots {','.join(missing)}')")
     out = out or default_out_dir(sc)
     label = f"run {sc.name} ({sc.optimizer.algorithm}, seed {sc.seed}, {len(sc.robots)} robots)"
     progress = Progress(label, enabled=not quiet)
     if not quiet:
         print(f"{label}: starting recorder, coordinator and {len(sc.robots)} robot processes ...", file=sys.stderr)
-    launcher = Launcher(scenario, sc, out, port=port, step_timeout=step_timeout, zenoh_config=zenoh_config, progress=progress)
+    launcher = Launcher(scenario, sc, out, port=port, step_timeout=step_timeout, zenoh_config=zenoh_config, secure=secure, progress=progress)
     summary = launcher.run()
     if not quiet:
         J = summary["J"]
@@ -107,7 +140,15 @@ def robot_main(args: argparse.Namespace) -> int:
         raise ScenarioError(sc.source, [f"--id {args.id!r} is not in the team ({', '.join(ids)})"])
     core = make_robot(sc, ids.index(args.id), sc.world())
     with ZenohBus(transport_options(args)) as bus:
-        agent = RobotAgent(core, bus, run=_check_run_id(args.run_id), wait_for=_roles(args.wait_for), startup_timeout=args.startup_timeout)
+        agent = RobotAgent(
+            core,
+            bus,
+            run=_check_run_id(args.run_id),
+            wait_for=_roles(args.wait_for),
+            startup_timeout=args.startup_timeout,
+            join=args.join,
+            radius=sc.radius,
+        )
         steps = agent.run()
     print(f"robot {args.id}: {steps} steps, {core.distance:.3f} m driven, dropped {dict(agent.drops) or 'none'}")
     return 0
@@ -123,14 +164,22 @@ def coordinator_main(args: argparse.Namespace) -> int:
 
     sc = _scenario(args)
     mission = sc.mission()  # the team, settings and free area: never the obstacles
+    core, start_step = CoordinatorCore(mission), 0
+    if args.resume is not None:
+        from logs.reader import read_recording
+        from logs.replay import rebuild
+
+        core, start_step = rebuild(read_recording(args.resume))
+        print(f"coordinator: resuming at step {start_step} from {args.resume}", flush=True)
     with ZenohBus(transport_options(args)) as bus:
         node = CoordinatorNode(
-            CoordinatorCore(mission),
+            core,
             bus,
             run=_check_run_id(args.run_id),
             wait_for=_roles(args.wait_for),
             startup_timeout=args.startup_timeout,
             step_timeout=args.step_timeout,
+            start_step=start_step,
         )
         J = node.run()
     print(f"coordinator: {len(J)} steps, J last {J[-1]:.4f}, dropped {dict(node.stats.drops) or 'none'}")
@@ -184,11 +233,13 @@ def add_parsers(sub: Any) -> None:
     p.add_argument("--port", type=int, default=0, help="hub port on 127.0.0.1 (default: a free one)")
     p.add_argument("--step-timeout", type=float, default=30.0, help="seconds the coordinator waits for a step's states")
     p.add_argument("--zenoh-config", type=Path, metavar="FILE", help="Zenoh JSON5 config for every process")
+    p.add_argument("--secure", type=Path, metavar="DIR", help="mutual TLS and access control for every process, certificates from DIR (see 'swarm certs')")
     p.add_argument("--quiet", action="store_true", help="no progress output")
 
     p = sub.add_parser("robot", help="one robot agent process (simulated sensor and motion)")
     _overrides(p)
     p.add_argument("--id", required=True, help="which robot of the scenario's team this process is")
+    p.add_argument("--join", action="store_true", help="join a run in progress (admitted at the next step)")
     p.add_argument("--wait-for", default="coordinator", help="roles to see before reporting ready (comma-separated)")
     p.add_argument("--startup-timeout", type=float, default=60.0)
     add_transport_arguments(p)
@@ -198,6 +249,7 @@ def add_parsers(sub: Any) -> None:
     p.add_argument("--wait-for", default="", help="roles to see before starting, e.g. 'recorder'")
     p.add_argument("--startup-timeout", type=float, default=60.0)
     p.add_argument("--step-timeout", type=float, default=30.0)
+    p.add_argument("--resume", type=Path, metavar="RUN.mcap", help="continue a run whose coordinator died, from its recording")
     add_transport_arguments(p)
 
     p = sub.add_parser("record", help="record a run's whole key space to MCAP")
@@ -225,6 +277,7 @@ def dispatch(args: argparse.Namespace) -> int:
             port=args.port,
             step_timeout=args.step_timeout,
             zenoh_config=args.zenoh_config,
+            secure=args.secure,
             quiet=args.quiet,
         )
         return 0

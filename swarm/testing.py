@@ -16,6 +16,9 @@ the test did.
 
 from __future__ import annotations
 
+import os
+import signal
+import time
 from collections.abc import Callable, Iterator
 from contextlib import AbstractContextManager, contextmanager
 from pathlib import Path
@@ -57,6 +60,34 @@ class SwarmHandle:
     def states(self) -> dict[str, RobotState]:
         """The latest state each robot published (live, while the run goes on)."""
         return dict(self._launcher.states)
+
+    @property
+    def step(self) -> int:
+        """The newest step whose targets were published (-1 before the first), live."""
+        return self._launcher.last_step
+
+    def wait_for_step(self, k: int, timeout: float = 120.0) -> None:
+        """Block until the run has decided step ``k``."""
+        deadline = time.monotonic() + timeout
+        while self._launcher.last_step < k:
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"step {k} not reached within {timeout:g} s (at step {self._launcher.last_step})")
+            time.sleep(0.01)
+
+    def robot_pid(self, robot_id: str) -> int:
+        """The pid of the newest agent process of ``robot_id``."""
+        pids = [c.pid for c in self._launcher.children if c.role == "robot" and c.id == robot_id]
+        if not pids:
+            raise KeyError(robot_id)
+        return pids[-1]
+
+    def signal_robot(self, robot_id: str, sig: int = signal.SIGKILL) -> None:
+        """Fault injection: send ``sig`` (SIGKILL, SIGSTOP, SIGCONT, ...) to a robot's process."""
+        os.kill(self.robot_pid(robot_id), sig)
+
+    def rejoin(self, robot_id: str) -> int:
+        """Start a new agent process for ``robot_id`` that joins the run in progress; its pid."""
+        return self._launcher.spawn_robot(robot_id, join=True).pid
 
     def wait(self) -> dict[str, Any]:
         """Run to the end; returns (and caches) the summary."""

@@ -41,7 +41,7 @@ MAX_POLYGON_VERTICES = 20_000
 MAX_ROBOTS = 1024
 MAX_ID_CHARS = 64
 MAX_COORD = 1e6  # metres; anything larger is nonsense or an attack
-EVENT_KINDS = ("ready", "lost", "done", "waiting", "joined", "error")
+EVENT_KINDS = ("ready", "lost", "stale", "joined", "team", "waiting", "done", "error")
 
 
 def _pack(payload: dict[str, Any]) -> bytes:

@@ -5,6 +5,7 @@ import os
 import signal
 import subprocess
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -84,16 +85,16 @@ def test_ctrl_c_stops_every_process(cli, tmp_path):
     wait_until(lambda: not any(pid_alive(p) for p in children), 10, "children to be gone")
 
 
-def test_a_robot_that_dies_fails_the_run_cleanly_and_nothing_survives(cli, tmp_path):
-    proc = cli.start("run", "convex", "--iterations", "100000", "--step-timeout", "2", "--out", str(tmp_path / "D"))
+def test_a_coordinator_that_dies_fails_the_run_cleanly_and_nothing_survives(cli, tmp_path):
+    proc = cli.start("run", "convex", "--iterations", "100000", "--out", str(tmp_path / "D"))
     proc.wait_for_output("step 1/", 120)
     children = [int(p) for p in subprocess.run(["pgrep", "-P", str(proc.pid)], capture_output=True, text=True).stdout.split()]
-    r2 = int(subprocess.run(["pgrep", "-f", "robot_agent.*--id r2"], capture_output=True, text=True).stdout.split()[0])
-    os.kill(r2, signal.SIGKILL)
+    coordinator = next(p for p in children if b"\0coordinator\0" in Path(f"/proc/{p}/cmdline").read_bytes())
+    os.kill(coordinator, signal.SIGKILL)
     proc.wait(60)
-    assert proc.returncode != 0
-    assert "r2" in proc.stderr and "Traceback" not in proc.stderr
-    wait_until(lambda: not any(pid_alive(p) for p in children), 10, "children to be gone")
+    assert proc.returncode == 2
+    assert "coordinator" in proc.stderr and "Traceback" not in proc.stderr
+    wait_until(lambda: not any(pid_alive(p) for p in children), 15, "children to be gone")
     # What was recorded up to the failure is still readable.
     from logs.reader import read_recording
 

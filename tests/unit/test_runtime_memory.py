@@ -6,10 +6,11 @@ import numpy as np
 import pytest
 
 from coordinator.core import CoordinatorCore
-from coordinator.node import CoordinatorNode, StepTimeout
+from coordinator.node import CoordinatorNode
 from robot_agent.agent import RobotAgent
 from robot_agent.local import LocalOptimizerPlanner
 from swarm.clock import FakeClock
+from swarm.errors import SwarmError
 from swarm.scenario import load_scenario
 from swarm.sim import make_robot, simulate
 from transport import keys
@@ -83,35 +84,101 @@ def test_coordinator_drops_late_duplicate_unknown_and_malformed_states():
     assert set(node._states[1]) == {"r1"}
 
 
-def test_agent_ignores_targets_for_other_steps():
+def test_agent_drops_old_and_malformed_targets_and_resyncs_on_newer_ones():
     sc = load_scenario("convex").replace(iterations=2)
     hub = MemoryBus()
     agent = RobotAgent(make_robot(sc, 0, sc.world()), hub.peer(), run="t", wait_for=())
-    before = agent.core.motion.position()
-    stale = Targets(step=5, robot_ids=("r1",), targets=np.array([[9.0, 9.0]]), J=0.1)
-    agent.inbox.put("targets", ("k", stale.to_msgpack()))
+    old = Targets(step=2, robot_ids=("r1",), targets=np.array([[9.0, 9.0]]), J=0.1)
+    agent.inbox.put("targets", ("k", old.to_msgpack()))
     agent.inbox.put("targets", ("k", b"junk"))
-    good = Targets(step=0, robot_ids=("r1",), targets=np.array([[1.0, 1.0]]), J=0.1, final=True)
+    good = Targets(step=3, robot_ids=("r1",), targets=np.array([[1.0, 1.0]]), J=0.1, final=True)
     agent.inbox.put("targets", ("k", good.to_msgpack()))
-    assert agent._await_targets(0) == good
-    assert dict(agent.drops) == {"future": 1, "malformed:garbage": 1}
+    assert agent._await_targets(3, None) == good
+    assert dict(agent.drops) == {"late": 1, "malformed:garbage": 1}
+    newer = Targets(step=7, robot_ids=("r2",), targets=np.array([[1.0, 1.0]]), J=0.1)
+    agent.inbox.put("targets", ("k", newer.to_msgpack()))
+    assert agent._await_targets(4, None) == newer  # left behind: resynchronise on step 7
+    assert agent.drops["left_behind"] == 1
+
+
+def test_agent_refuses_a_target_outside_what_it_saw():
+    sc = load_scenario("obstacles5").replace(iterations=2)
+    agent = RobotAgent(make_robot(sc, 0, sc.world()), MemoryBus(), run="t", wait_for=(), radius=sc.radius)
+    state = agent.core.sense(0)
+    before = agent.core.motion.position()
+    inside_obstacle = Targets(step=0, robot_ids=("r1",), targets=np.array([[10.0, 9.0]]), J=0.1)  # in the 9..11 x 7..11 block
+    agent._act(inside_obstacle, None, state)
+    assert agent.drops["unsafe_target"] == 1
     assert np.array_equal(agent.core.motion.position(), before)
+    nearby = Targets(step=0, robot_ids=("r1",), targets=np.array([[9.1, 1.1]]), J=0.1)
+    agent._act(nearby, None, state)
+    assert np.allclose(agent.core.motion.position(), [9.1, 1.1])
 
 
-def test_step_timeout_names_the_missing_robot():
+def _silent_team(sc, hub, then=lambda: None):
+    """Robot tokens now; 'ready' from each (and ``then()``) once the coordinator is up and listening."""
+    tokens = [hub.peer().declare_token(keys.alive("t", "robot", rid)) for rid in sc.ids]
+
+    def on_coordinator(key, up):
+        if up:
+            for rid in sc.ids:
+                hub.publish(keys.event("t", rid), Event("ready", rid).to_msgpack())
+            then()
+
+    hub.watch_tokens(keys.alive("t", "coordinator"), on_coordinator)
+    return tokens
+
+
+def test_a_silent_robot_is_marked_stale_and_the_step_goes_on_without_it():
+    sc = load_scenario("convex").replace(iterations=1)
+    hub = MemoryBus()
+    node = CoordinatorNode(CoordinatorCore(sc.mission()), hub.peer(), run="t", startup_timeout=2, step_timeout=0.3)
+    events, targets = [], []
+    hub.subscribe(keys.events("t"), lambda k, p: events.append(Event.from_msgpack(p)))
+    hub.subscribe(keys.targets("t"), lambda k, p: targets.append(Targets.from_msgpack(p)))
+    world = sc.world()
+
+    def three_states():  # r4 says nothing
+        for i, rid in enumerate(sc.ids[:3]):
+            hub.publish(keys.robot_state("t", rid), make_robot(sc, i, world).sense(0).to_msgpack())
+
+    tokens = _silent_team(sc, hub, three_states)
+    node.run()
+    assert [(e.kind, e.robot_id, e.step) for e in events if e.kind in ("stale", "team")] == [("stale", "r4", 0), ("team", "", 0)]
+    assert targets[0].robot_ids == ("r1", "r2", "r3") and targets[0].targets.shape == (3, 2)
+    assert len(tokens) == 4
+
+
+def test_a_lost_robot_is_announced_with_its_step():
+    sc = load_scenario("convex").replace(iterations=1)
+    hub = MemoryBus()
+    node = CoordinatorNode(CoordinatorCore(sc.mission()), hub.peer(), run="t", startup_timeout=2, step_timeout=5)
+    events = []
+    hub.subscribe(keys.events("t"), lambda k, p: events.append(Event.from_msgpack(p)))
+    world = sc.world()
+    tokens: list = []
+
+    def three_states_then_r4_dies():
+        for i, rid in enumerate(sc.ids[:3]):
+            hub.publish(keys.robot_state("t", rid), make_robot(sc, i, world).sense(0).to_msgpack())
+        threading.Timer(0.3, tokens[3].close).start()  # while step 0 waits for r4
+
+    tokens.extend(_silent_team(sc, hub, three_states_then_r4_dies))
+    node.run()
+    lost = [(e.robot_id, e.step) for e in events if e.kind == "lost"]
+    assert lost == [("r4", 0)]  # long before the 5 s step timeout
+
+
+def test_no_robot_left_is_an_error_event():
     sc = load_scenario("convex").replace(iterations=5)
     hub = MemoryBus()
     node = CoordinatorNode(CoordinatorCore(sc.mission()), hub.peer(), run="t", startup_timeout=2, step_timeout=0.3)
-    tokens = [hub.peer().declare_token(keys.alive("t", "robot", rid)) for rid in sc.ids]
-    for rid in sc.ids:  # everyone says ready, nobody sends a state
-        hub.publish(keys.event("t", rid), Event("ready", rid).to_msgpack())
     errors = []
     hub.subscribe(keys.events("t"), lambda k, p: errors.append(Event.from_msgpack(p)))
-    with pytest.raises(StepTimeout, match="r1, r2, r3, r4 for step 0"):
-        node._ready = set(sc.ids)
+    tokens = _silent_team(sc, hub)
+    with pytest.raises(SwarmError, match="no robot left at step 0"):
         node.run()
-    assert errors[-1].kind == "error"
-    assert len(tokens) == 4
+    assert errors[-1].kind == "error" and len(tokens) == 4
 
 
 def test_a_robot_side_optimizer_can_be_plugged_in():

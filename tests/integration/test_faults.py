@@ -1,0 +1,127 @@
+"""Fault injection against real processes, asserted on the recorded MCAP and the summary."""
+
+import signal
+
+import pytest
+
+from logs.replay import parse_run
+
+from _procs import pid_alive
+
+pytestmark = pytest.mark.integration
+
+
+def _events(swarm, kind):
+    return [e for e in parse_run(swarm.recording()).events if e.kind == kind]
+
+
+def test_a_robot_killed_mid_run_is_lost_and_the_run_completes(swarm_run):
+    with swarm_run("convex", iterations=80, seed=1, step_timeout=10) as swarm:
+        swarm.wait_for_step(20)
+        pid = swarm.robot_pid("r2")
+        swarm.signal_robot("r2", signal.SIGKILL)
+        summary = swarm.wait()
+    assert not pid_alive(pid)
+    log = parse_run(swarm.recording())
+    lost = [e for e in log.events if e.kind == "lost"]
+    assert [(e.robot_id, e.source) for e in lost] == [("r2", "coordinator")]
+    k = lost[0].step
+    assert 20 <= k <= 25
+    # Every step was decided, r2 in the team before it was lost and not after.
+    assert log.steps == list(range(80))
+    assert all("r2" in log.targets[j].robot_ids for j in range(k))
+    assert all(log.targets[j].robot_ids == ("r1", "r3", "r4") for j in range(k + 1, 80))
+    # J kept being computed, from the three robots alive, and the log says when coverage dropped.
+    assert len(summary["J"]) == 80 and summary["J"][-1] > 0.5
+    assert any(p["id"] == "r2" and p["exit"] == -signal.SIGKILL for p in summary["processes"])
+
+
+def test_a_robot_that_hangs_is_dropped_then_readmitted_and_its_late_messages_are_dropped(swarm_run):
+    import time
+
+    with swarm_run("convex", iterations=400, seed=2, step_timeout=2) as swarm:
+        swarm.wait_for_step(10)
+        swarm.signal_robot("r3", signal.SIGSTOP)
+        time.sleep(3.0)  # longer than the step timeout and the 1 s liveliness lease
+        stopped_at = swarm.step
+        swarm.signal_robot("r3", signal.SIGCONT)
+        summary = swarm.wait()
+    log = parse_run(swarm.recording())
+    gone = [e for e in log.events if e.kind in ("lost", "stale") and e.robot_id == "r3"]
+    back = [e for e in log.events if e.kind == "joined" and e.robot_id == "r3" and e.source == "coordinator"]
+    assert gone and back, [(e.kind, e.robot_id, e.step) for e in log.events]
+    assert gone[0].step <= stopped_at < back[0].step
+    assert "r3" not in log.targets[back[0].step - 1].robot_ids
+    assert all("r3" in log.targets[j].robot_ids for j in range(back[0].step, 400))
+    assert len(summary["J"]) == 400
+
+
+def test_a_robot_rejoins_and_the_team_grows_again(swarm_run):
+    with swarm_run("convex", iterations=300, seed=3, step_timeout=10) as swarm:
+        swarm.wait_for_step(10)
+        swarm.signal_robot("r4", signal.SIGKILL)
+        swarm.wait_for_step(30)
+        swarm.rejoin("r4")
+        summary = swarm.wait()
+    log = parse_run(swarm.recording())
+    lost = [e.step for e in log.events if e.kind == "lost" and e.robot_id == "r4"]
+    joined = [e.step for e in log.events if e.kind == "joined" and e.robot_id == "r4" and e.source == "coordinator"]
+    assert len(lost) == 1 and len(joined) == 1 and lost[0] < 31 <= joined[0] < 300
+    assert log.targets[joined[0] - 1].robot_ids == ("r1", "r2", "r3")
+    assert log.targets[joined[0]].robot_ids == ("r1", "r2", "r3", "r4")
+    # The fourth robot adds coverage again after it is back (it restarts from its start corner).
+    assert summary["J"][-1] > max(summary["J"][lost[0] + 1 : joined[0]])
+
+
+def test_robots_hold_when_the_coordinator_dies_and_a_resumed_one_continues_the_same_run(cli, tmp_path):
+    import time
+
+    import numpy as np
+
+    from swarm.launcher import free_port
+    from swarm.scenario import load_scenario
+    from swarm.sim import simulate
+    from transport import keys
+    from transport.messages import Event, RobotState, Targets
+    from transport.zenoh_bus import ZenohBus, ZenohOptions
+
+    port, run = free_port(), "resume"
+    hub = f"tcp/127.0.0.1:{port}"
+    common = ["convex", "--iterations", "200", "--seed", "1", "--run-id", run]
+    mcap = tmp_path / "run.mcap"
+    recorder = cli.start("record", *common, "--out", str(mcap), "--listen", hub, "--until-done", "4")
+    steps, events, states = [], [], []
+    with ZenohBus(ZenohOptions(connect=[hub])) as bus:
+        bus.subscribe(keys.targets(run), lambda k, p: steps.append(Targets.from_msgpack(p).step))
+        bus.subscribe(keys.events(run), lambda k, p: events.append(Event.from_msgpack(p)))
+        bus.subscribe(keys.robot_states(run), lambda k, p: states.append(RobotState.from_msgpack(p)))
+        coordinator = cli.start("coordinator", *common, "--connect", hub, "--wait-for", "recorder")
+        robots = [cli.start("robot", *common, "--id", rid, "--connect", hub, "--wait-for", "coordinator,recorder") for rid in ("r1", "r2", "r3", "r4")]
+        deadline = time.monotonic() + 120
+        while not steps or steps[-1] < 60:
+            assert time.monotonic() < deadline, "the run did not reach step 60"
+            time.sleep(0.01)
+        coordinator.popen.send_signal(signal.SIGKILL)
+        coordinator.wait(10)
+        deadline = time.monotonic() + 10
+        while len({e.source for e in events if e.kind == "waiting"}) < 4:
+            assert time.monotonic() < deadline, [(e.source, e.kind) for e in events]
+            time.sleep(0.01)
+        held = len(states)
+        time.sleep(1.0)  # robots hold: nothing moves, nothing new is sensed
+        assert len(states) == held
+        resumed = cli.start("coordinator", *common, "--connect", hub, "--wait-for", "recorder", "--resume", str(mcap))
+        assert resumed.wait(120) == 0, resumed.stderr
+        assert "resuming at step" in resumed.stdout
+        for r in robots:
+            assert r.wait(60) == 0, r.stderr
+        assert recorder.wait(60) == 0, recorder.stderr
+    from logs.replay import parse_run
+    from logs.reader import read_recording
+
+    log = parse_run(read_recording(mcap))
+    assert log.steps == list(range(200))
+    J = [log.targets[k].J for k in log.steps]
+    # The resumed coordinator continued exactly where the dead one stopped: same J as one uninterrupted run.
+    assert J == simulate(load_scenario("convex").replace(iterations=200, seed=1)).J
+    assert np.isfinite(J).all()
