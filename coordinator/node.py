@@ -8,6 +8,7 @@ is unknown: all are dropped and counted, never mixed into a step.
 
 from __future__ import annotations
 
+import json
 import time
 from collections import defaultdict
 from collections.abc import Sequence
@@ -65,6 +66,7 @@ class CoordinatorNode:
         self.start_step = start_step
         self.active: list[str] = list(core.ids)  # the team expected at the next step
         self._announced_lost: set[str] = set()
+        self._published: dict[bytes, int] = {}  # our own targets, to tell them from spoofed ones
 
     def _event(self, kind: str, step: int = -1, detail: str = "", robot_id: str = "") -> None:
         ev = Event(kind=kind, source="coordinator", robot_id=robot_id, step=step, detail=detail, t_ns=self.clock.now_ns())
@@ -81,6 +83,12 @@ class CoordinatorNode:
                     # Said at once, with the step in progress: the log shows when coverage dropped.
                     self._event("lost", step=self._decided + 1, robot_id=rid, detail="liveliness token gone")
                     self._announced_lost.add(rid)
+            return
+        if kind == "targets":
+            # Targets on our key that we did not publish: someone is spoofing the coordinator.
+            step = self._published.get(payload)
+            if step is None:
+                self.stats.drops["spoofed_targets"] += 1
             return
         if kind == "event":
             try:
@@ -152,6 +160,7 @@ class CoordinatorNode:
         subs = [
             self.bus.subscribe(keys.robot_states(self.run_id), self.inbox.callback("state")),
             self.bus.subscribe(keys.events(self.run_id), self.inbox.callback("event")),
+            self.bus.subscribe(keys.targets(self.run_id), self.inbox.callback("targets")),
             self.bus.watch_tokens(keys.alive_all(self.run_id), self.inbox.callback("alive")),
         ]
         token = self.bus.declare_token(keys.alive(self.run_id, "coordinator"))
@@ -177,10 +186,14 @@ class CoordinatorNode:
                 targets = self.core.step(k, {r: self._states[k][r] for r in team}, t_ns=self.clock.now_ns())
                 self._states.pop(k, None)
                 self._decided = k
-                self.bus.publish(keys.targets(self.run_id), targets.to_msgpack())
+                data = targets.to_msgpack()
+                self._published[data] = k
+                if len(self._published) > 64:  # our own echo arrives within a few steps
+                    self._published.pop(next(iter(self._published)))
+                self.bus.publish(keys.targets(self.run_id), data)
                 self.stats.steps = k + 1
-            drops = ", ".join(f"{r}={n}" for r, n in sorted(self.stats.drops.items())) or "none"
-            self._event("done", step=self.core.iterations - 1, detail=f"dropped: {drops}")
+            # The detail is JSON so the summary can count drops by reason.
+            self._event("done", step=self.core.iterations - 1, detail=json.dumps({"dropped": dict(sorted(self.stats.drops.items()))}))
             if "recorder" in self.wait_for:
                 wait_for_departure(self.bus, self.run_id, "recorder", 5.0)
             return self.core.J

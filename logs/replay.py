@@ -8,6 +8,7 @@ message back on the bus under its key, at the recorded pace.
 
 from __future__ import annotations
 
+import json
 import time
 from collections import Counter
 from collections.abc import Callable, Sequence
@@ -193,8 +194,14 @@ def summarize(rec: Recording) -> dict[str, Any]:
     out["dropped"] = {"malformed": dict(log.malformed), "duplicates": log.duplicates}
     for ev in log.events:
         if ev.kind == "done" and ev.source == "coordinator" and ev.detail:
-            out["dropped"]["coordinator"] = ev.detail
-    out["lost"] = [{"robot": ev.robot_id, "step": ev.step} for ev in log.events if ev.kind == "lost"]
+            try:
+                out["dropped"]["coordinator"] = json.loads(ev.detail).get("dropped", {})
+            except (ValueError, AttributeError):
+                out["dropped"]["coordinator"] = ev.detail
+    out["lost"] = [{"robot": ev.robot_id, "step": ev.step} for ev in log.events if ev.kind == "lost" and ev.source == "coordinator"]
+    out["faults"] = [
+        {"event": ev.kind, "robot": ev.robot_id, "step": ev.step} for ev in log.events if ev.kind in ("lost", "stale", "joined") and ev.source == "coordinator"
+    ]
     return out
 
 

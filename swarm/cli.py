@@ -18,7 +18,7 @@ import numpy as np
 from swarm.errors import ScenarioError, SwarmError
 from swarm.scenario import ALGORITHMS, Scenario, builtin_names, load_scenario
 
-__all__ = ["main", "sim_main", "coverage_main", "parse_positions", "Progress"]
+__all__ = ["main", "sim_main", "coverage_main", "certs_main", "parse_positions", "Progress"]
 
 DEFAULT_SCENARIO = "obstacles5"
 
@@ -111,6 +111,19 @@ def coverage_main(scenario: str, *, positions: str | None = None) -> dict[str, f
     return {"J": true_coverage(world, x, sc.ranges), "free_area": world.area}
 
 
+def certs_main(cert_dir: Path, *, robots: str, hosts: Sequence[str] = (), days: int = 365, force: bool = False) -> list[Path]:
+    """``swarm certs``: a CA (reused if DIR has one) and a certificate and key per role and robot."""
+    from swarm.certs import generate, parse_ids
+
+    issued = generate(cert_dir, parse_ids(robots), hosts=hosts, days=days, force=force)
+    print(f"{'wrote' if issued.ca_created else 'reused'} CA {issued.ca} (keep {cert_dir / 'ca.key'} off the robots)")
+    for name, path in issued.certificates.items():
+        print(f"wrote {path} and {path.with_suffix('.key')} (CN {name})")
+    if issued.kept:
+        print(f"kept the existing certificates of {', '.join(issued.kept)} (--force reissues them)")
+    return [issued.ca, *issued.certificates.values()]
+
+
 def scenarios_main() -> list[dict[str, object]]:
     rows = []
     for name in builtin_names():
@@ -153,6 +166,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("scenario", help="built-in name or TOML path")
     p.add_argument("--positions", help='"x,y;x,y;..." one per robot, metres (default: the starts)')
 
+    p = sub.add_parser("certs", help="generate a CA and one certificate per process, for --secure")
+    p.add_argument("dir", type=Path, help="directory to write ca.pem, ca.key and <name>.pem/<name>.key into")
+    p.add_argument("--robots", required=True, metavar="IDS", help="comma-separated robot ids, e.g. r1,r2,r3,r4")
+    p.add_argument("--host", action="append", default=[], metavar="NAME", help="extra DNS name or IP on every certificate, for other hosts (repeatable)")
+    p.add_argument("--days", type=int, default=365, help="validity in days (default: 365)")
+    p.add_argument("--force", action="store_true", help="reissue certificates that already exist")
+
     from swarm import launcher_cli, log_cli
 
     launcher_cli.add_parsers(sub)
@@ -175,6 +195,9 @@ def _dispatch(args: argparse.Namespace) -> int:
         return 0
     if args.command == "coverage":
         print(json.dumps(coverage_main(args.scenario, positions=args.positions)))
+        return 0
+    if args.command == "certs":
+        certs_main(args.dir, robots=args.robots, hosts=args.host, days=args.days, force=args.force)
         return 0
     from swarm import launcher_cli, log_cli
 

@@ -382,16 +382,29 @@ def summary_from_recording(path: Path, scenario: Scenario) -> dict[str, Any]:
     poses: dict[int, dict[str, tuple[float, float]]] = {}
     J: dict[int, float] = {}
     counts: dict[str, int] = {}
+    dropped: dict[str, int] = {}
+    faults: list[dict[str, Any]] = []
+    malformed: dict[str, int] = {}
     for m in rec.messages:
         counts[m.kind] = counts.get(m.kind, 0) + 1
+        if m.kind in ("liveliness", "raw"):
+            continue
         try:
             msg = decode(m.data)
-        except ProtocolError:
+        except ProtocolError as exc:
+            malformed[exc.reason] = malformed.get(exc.reason, 0) + 1
             continue
         if isinstance(msg, RobotState):
-            poses.setdefault(msg.step, {})[msg.robot_id] = msg.pose
+            poses.setdefault(msg.step, {}).setdefault(msg.robot_id, msg.pose)
         elif isinstance(msg, Targets):
-            J[msg.step] = msg.J
+            J.setdefault(msg.step, msg.J)
+        elif isinstance(msg, Event) and msg.kind == "done" and msg.source == "coordinator":
+            try:
+                dropped = json.loads(msg.detail).get("dropped", {})
+            except (ValueError, AttributeError):
+                dropped = {}
+        elif isinstance(msg, Event) and msg.kind in ("lost", "stale", "joined") and msg.source == "coordinator":
+            faults.append({"event": msg.kind, "robot": msg.robot_id, "step": msg.step})
     steps = sorted(J)
     positions = [[list(poses.get(k, {}).get(i, (float("nan"), float("nan")))) for i in ids] for k in steps]
     world = scenario.world()
@@ -409,5 +422,8 @@ def summary_from_recording(path: Path, scenario: Scenario) -> dict[str, Any]:
         "positions": positions,
         "final_positions": positions[-1] if positions else [],
         "messages": counts,
+        "dropped": dropped,  # by the coordinator, by reason
+        "malformed_recorded": malformed,  # undecodable messages in the recording, by reason
+        "faults": faults,
         "recording_complete": rec.complete,
     }

@@ -54,6 +54,11 @@ class SwarmHandle:
         return self._launcher.run_id
 
     @property
+    def hub(self) -> str:
+        """The endpoint to connect to to join this swarm's bus (e.g. to inject traffic)."""
+        return self._launcher.hub
+
+    @property
     def pids(self) -> list[int]:
         return [c.pid for c in self._launcher.children]
 

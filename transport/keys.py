@@ -14,6 +14,7 @@ __all__ = [
     "ROOT",
     "valid_name",
     "check_name",
+    "robot_space",
     "robot_state",
     "robot_states",
     "targets",
@@ -43,6 +44,11 @@ def check_name(name: str, what: str) -> str:
 
 def run_space(run: str) -> str:
     return f"{ROOT}/{check_name(run, 'run id')}/**"
+
+
+def robot_space(run: str, robot_id: str) -> str:
+    """Every key of one robot: ``swarm/<run>/robot/<id>/**``."""
+    return f"{ROOT}/{check_name(run, 'run id')}/robot/{check_name(robot_id, 'robot id')}/**"
 
 
 def robot_state(run: str, robot_id: str) -> str:

@@ -5,7 +5,8 @@ listen/connect endpoints (every process listens on an ephemeral loopback port
 and connects to the hub, so the peers gossip into a full mesh), a short
 liveliness lease, and ``CongestionControl.BLOCK`` for every publication so
 control traffic is never dropped. A user's Zenoh config file is applied first
-and the explicit options on top.
+and the explicit options on top; with ``secure`` (see :mod:`transport.security`)
+the session is mutual TLS only, under access control, whatever the file says.
 """
 
 from __future__ import annotations
@@ -20,6 +21,8 @@ import zenoh
 
 from swarm.errors import TransportError
 from transport.bus import Callback, Closeable, LivenessCallback
+from transport.security import SecureConfig
+from transport.security import settings as secure_settings
 
 __all__ = ["ZenohOptions", "ZenohBus"]
 
@@ -34,6 +37,7 @@ class ZenohOptions:
     config_file: Path | None = None
     lease_ms: int = 1000  # liveliness loss seen within ~lease after SIGSTOP
     extra: dict[str, object] = field(default_factory=dict)  # more "path": value overrides
+    secure: SecureConfig | None = None  # mutual TLS + access control; endpoints must then be tls/...
 
     def to_config(self) -> zenoh.Config:
         try:
@@ -49,6 +53,11 @@ class ZenohOptions:
             "transport/link/tx/keep_alive": 4,
         }
         settings.update(self.extra)
+        if self.secure is not None:
+            plain = [e for e in (*self.listen, *self.connect) if not e.startswith("tls/")]
+            if plain:
+                raise TransportError(f"--secure: every endpoint must be tls/HOST:PORT, got {', '.join(plain)}")
+            settings.update(secure_settings(self.secure))  # last, so nothing can weaken it
         for key, value in settings.items():
             try:
                 conf.insert_json5(key, json.dumps(value))

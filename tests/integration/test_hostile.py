@@ -1,0 +1,72 @@
+"""A hostile bus: bad messages published into a live run are dropped, counted, recorded, and harmless."""
+
+import math
+
+import msgpack
+import numpy as np
+import pytest
+
+from logs.reader import read_recording
+from swarm.scenario import load_scenario
+from swarm.sim import simulate
+from transport import keys
+from transport.messages import RobotState, Targets
+from transport.zenoh_bus import ZenohBus, ZenohOptions
+
+pytestmark = pytest.mark.integration
+
+
+def _state(robot_id, step, **over):
+    d = {"v": 1, "type": "robot_state", "robot_id": robot_id, "step": step, "pose": [1.0, 1.0], "polygon": [0.0, 0.0, 2.0, 0.0, 2.0, 2.0], "t_ns": 1}
+    d.update(over)
+    return msgpack.packb(d)
+
+
+def test_hostile_messages_are_dropped_counted_recorded_and_do_not_corrupt_the_run(swarm_run):
+    iterations = 120
+    with swarm_run("convex", iterations=iterations, seed=1, step_timeout=20) as swarm:
+        run = swarm.run_id
+        swarm.wait_for_step(5)
+        k = swarm.step
+        hostile = {
+            keys.robot_state(run, "r1"): [
+                b"\x00\xffnot msgpack at all",
+                _state("r1", k + 1, v=99),  # wrong schema version
+                _state("r1", k + 1, pose=[math.nan, 1.0]),
+                _state("r1", k + 1, pose=[math.inf, 1.0]),
+                _state("r1", k + 1, pose=[1e300, 1.0]),  # huge coordinates
+                _state("r1", k + 1, polygon=[0.5] * 2_000_000),  # a million vertices, 18 MB
+                _state("r1", 0),  # a replayed old step
+                _state("r2", k + 1),  # r2's state on r1's key
+            ],
+            keys.robot_state(run, "intruder"): [_state("intruder", k + 1)],  # not in the team
+            keys.targets(run): [
+                Targets(step=1, robot_ids=("r1", "r2", "r3", "r4"), targets=np.full((4, 2), 5.0), J=1.0).to_msgpack(),  # replayed/spoofed
+            ],
+        }
+        with ZenohBus(ZenohOptions(connect=[swarm.hub])) as bus:
+            for key, payloads in hostile.items():
+                for payload in payloads:
+                    bus.publish(key, payload)
+        summary = swarm.wait()
+    # The run was not corrupted: exactly the J sequence of an undisturbed run.
+    assert summary["J"] == simulate(load_scenario("convex").replace(iterations=iterations, seed=1)).J
+    dropped = summary["dropped"]
+    assert dropped.get("malformed:garbage") == 1
+    assert dropped.get("malformed:schema_version") == 1
+    assert dropped.get("malformed:non_finite") == 2
+    assert dropped.get("malformed:out_of_range") == 1
+    assert dropped.get("malformed:too_large") == 1
+    assert dropped.get("late") == 1
+    assert dropped.get("spoofed_key") == 1
+    assert dropped.get("unknown_robot") == 1
+    assert dropped.get("spoofed_targets") == 1
+    # Every hostile message is in the recording, bytes intact, on the channel it came in on.
+    rec = read_recording(swarm.mcap_path)
+    recorded = {}
+    for m in rec.messages:
+        recorded.setdefault(m.topic, []).append(m.data)
+    for key, payloads in hostile.items():
+        for payload in payloads:
+            assert payload in recorded[key], key
+    assert all(p["exit"] == 0 for p in summary["processes"])
