@@ -96,6 +96,7 @@ class RobotAgent:
         subs = [
             self.bus.subscribe(keys.targets(self.run_id), self.inbox.callback("targets")),
             self.bus.watch_tokens(keys.alive(self.run_id, "coordinator"), self.inbox.callback("coordinator")),
+            self.bus.subscribe(keys.event(self.run_id, "coordinator"), self.inbox.callback("coordinator_event")),
         ]
         if self.planner is not None:
             subs.append(self.bus.subscribe(keys.robot_states(self.run_id), self.inbox.callback("state")))
@@ -108,6 +109,9 @@ class RobotAgent:
             while True:
                 local = self._plan(k, state) if self.planner is not None and state is not None and k is not None else None
                 targets = self._await_targets(k, state)
+                if targets is None:  # the run ended without a final step for this robot
+                    self._event("done", step=k if k is not None else -1, detail="the run ended before this robot was admitted")
+                    return self.steps_done
                 if state is not None and targets.step == k:
                     self.steps_done += 1
                     if not targets.final and self.id in targets.robot_ids:
@@ -148,7 +152,7 @@ class RobotAgent:
             return
         self.core.act(Targets(step=targets.step, robot_ids=(self.id,), targets=np.asarray(target, dtype=float)[None], J=targets.J))
 
-    def _await_targets(self, k: int | None, state: RobotState | None) -> Targets:
+    def _await_targets(self, k: int | None, state: RobotState | None) -> Targets | None:
         first = k is None or k == 0
         while True:
             item = self.inbox.get(self.resend_ready if first else 3600.0)
@@ -165,6 +169,14 @@ class RobotAgent:
                 elif self.waiting and state is not None:
                     self.waiting = False
                     self.bus.publish(keys.robot_state(self.run_id, self.id), self._state_bytes)
+                continue
+            if kind == "coordinator_event":
+                try:
+                    ev = Event.from_msgpack(payload)
+                except ProtocolError:
+                    continue
+                if ev.kind == "done" and ev.source == "coordinator":
+                    return None  # a final step we took part in arrives as targets first
                 continue
             if kind != "targets":
                 continue  # neighbour states arriving after planning: not needed any more
