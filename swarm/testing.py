@@ -86,6 +86,14 @@ class SwarmHandle:
             raise KeyError(robot_id)
         return pids[-1]
 
+    def signal_process(self, role: str, sig: int = signal.SIGKILL) -> int:
+        """Fault injection on the recorder or the coordinator; returns its pid."""
+        pids = [c.pid for c in self._launcher.children if c.role == role]
+        if not pids:
+            raise KeyError(role)
+        os.kill(pids[-1], sig)
+        return pids[-1]
+
     def signal_robot(self, robot_id: str, sig: int = signal.SIGKILL) -> None:
         """Fault injection: send ``sig`` (SIGKILL, SIGSTOP, SIGCONT, ...) to a robot's process."""
         os.kill(self.robot_pid(robot_id), sig)

@@ -125,3 +125,25 @@ def test_robots_hold_when_the_coordinator_dies_and_a_resumed_one_continues_the_s
     # The resumed coordinator continued exactly where the dead one stopped: same J as one uninterrupted run.
     assert J == simulate(load_scenario("convex").replace(iterations=200, seed=1)).J
     assert np.isfinite(J).all()
+
+
+def test_a_killed_recorder_leaves_a_readable_file_missing_at_most_about_a_second(swarm_run, cli):
+    import time
+
+    from logs.reader import read_recording
+
+    with swarm_run("convex", iterations=100000, seed=1, step_timeout=10) as swarm:
+        swarm.wait_for_step(30)
+        time.sleep(1.5)
+        kill_ns = time.time_ns()
+        swarm.signal_process("recorder", signal.SIGKILL)
+        time.sleep(0.5)
+        assert swarm.step > 30  # the swarm goes on without its recorder
+        path = swarm.mcap_path
+    rec = read_recording(path)
+    assert not rec.complete
+    last = max(m.log_time for m in rec.messages)
+    assert kill_ns - last < 1.0e9, f"lost {(kill_ns - last) / 1e9:.2f} s of traffic"
+    res = cli.run("replay", str(path))
+    assert res.returncode == 0, res.stderr
+    assert "cut short" in res.stdout and f"recovered {len(rec.messages)} messages" in res.stdout + res.stderr
