@@ -39,8 +39,9 @@ __all__ = [
 ARC_STEP = 2.0 * math.pi / 360.0
 
 _ANGLE_MERGE = 1e-12  # critical directions closer than this are one direction
-_T_MIN = 1e-12  # hits closer than this (relative to range) are the robot's own edge
+_T_MIN = 1e-12  # hits closer than this (metres) are the robot's own edge
 _PROBE = 1e-9  # step along a ray used to decide whether it starts into free space
+_TANGENT = 1e-9  # hits this close to the range (relative) are treated as no hit
 
 
 def as_polygon(vertices: np.ndarray | Sequence[Sequence[float]]) -> Polygon:
@@ -111,8 +112,15 @@ def _ray_hits(origin: np.ndarray, dirs: np.ndarray, edges: np.ndarray) -> tuple[
     num_u = a[None, :, 0] * dirs[:, 1:2] - a[None, :, 1] * dirs[:, 0:1]  # (R, E)
     with np.errstate(divide="ignore", invalid="ignore"):
         t = num_t / den
-        u = num_u / den
-    ok = (np.abs(den) > 1e-15) & (u >= -1e-12) & (u <= 1.0 + 1e-12) & (t > _T_MIN)
+    # u * |den| (u in [0, 1] on the edge) compared, without dividing, with a slack of
+    # _ANGLE_MERGE as seen from origin, so a ray through a shared vertex cannot slip
+    # between its two edges. A fixed slack in u would be far wider than that, as an
+    # angle, when origin is close to the endpoint: rays would hit edges they pass beside.
+    abs_den = np.abs(den)
+    u_den = num_u * np.sign(den)
+    slack_a = _ANGLE_MERGE * np.hypot(a[:, 0], a[:, 1])
+    slack_b = _ANGLE_MERGE * np.hypot(a[:, 0] + s[:, 0], a[:, 1] + s[:, 1])
+    ok = (abs_den > 1e-15) & (u_den >= -slack_a) & (u_den <= abs_den + slack_b) & (t > _T_MIN)
     t = np.where(ok, t, np.inf)
     idx = np.argmin(t, axis=1)
     best = t[np.arange(len(dirs)), idx]
@@ -169,13 +177,14 @@ def visibility_polygon(world: World, position: Sequence[float] | np.ndarray, r: 
         th = np.linspace(0.0, 2.0 * math.pi, n, endpoint=False)
         return p + r * np.stack([np.cos(th), np.sin(th)], axis=1)
 
-    # Every endpoint of an edge in range, even one beyond r: an extra critical direction
-    # only splits an interval, but a missing one merges an arc with an edge piece. An
-    # endpoint exactly on the circle fails both `dist2 < r*r` and the crossing test
-    # (its root u lands a rounding error outside [0, 1]), so no distance filter here.
     ends = edges.reshape(-1, 2) - p
     dist2 = np.einsum("ij,ij->i", ends, ends)
-    ends = ends[dist2 > (_T_MIN * r) ** 2]
+    # A missing critical direction merges an arc with an edge piece (or two edge pieces);
+    # an extra one only splits an interval. So keep an endpoint exactly on the circle
+    # (rounding can put it just outside r and its crossing root just outside [0, 1]),
+    # and one however close to the robot: its direction is exact (the subtraction is),
+    # and the rays beside it still meet its edges.
+    ends = ends[(dist2 < r * r * (1.0 + 1e-9)) & (dist2 > 0.0)]
     crit = np.concatenate([np.arctan2(ends[:, 1], ends[:, 0]), _circle_crossings(p, r, edges), [-math.pi]])
     crit = np.sort(np.mod(crit + math.pi, 2.0 * math.pi) - math.pi)  # wrap into [-pi, pi)
     crit = crit[np.concatenate([[True], np.diff(crit) > _ANGLE_MERGE])]
@@ -191,13 +200,19 @@ def visibility_polygon(world: World, position: Sequence[float] | np.ndarray, r: 
     # A robot standing on an edge or corner: rays that start into an obstacle see nothing.
     on_edge = np.zeros(len(mid), dtype=bool)
     if np.min(np.einsum("ij,ij->i", near, near)) < (1e3 * _PROBE * max(r, 1.0)) ** 2:
-        probe = p + (_PROBE * max(r, 1.0)) * dirs
-        on_edge = ~np.asarray(shapely.intersects_xy(world.free, probe[:, 0], probe[:, 1]), dtype=bool)
+        reach = _PROBE * max(r, 1.0)
+        probe = p + reach * dirs
+        # A ray that meets an edge before the probe starts into free space (the robot is
+        # just off that edge), even though the probe lands beyond the edge.
+        on_edge = ~np.asarray(shapely.intersects_xy(world.free, probe[:, 0], probe[:, 1]), dtype=bool) & (t > reach)
 
     # Each interval contributes points at angles lo..hi: one (the robot itself) if it
     # starts into an obstacle, two (the ends of its edge piece) if an edge bounds it,
-    # or an arc sampled at most ARC_STEP apart.
-    arc = ~on_edge & (t >= r)
+    # or an arc sampled at most ARC_STEP apart. A hit within _TANGENT of r counts as
+    # nothing in range: an edge that close to tangent may have no crossings found (the
+    # discriminant rounds to <= 0), and clipping its two ends to r would cut a chord
+    # across the whole interval.
+    arc = ~on_edge & (t >= r * (1.0 - _TANGENT))
     count = np.where(on_edge, 1, np.where(arc, np.ceil((hi - lo) / ARC_STEP).astype(int) + 1, 2))
     owner = np.repeat(np.arange(len(mid)), count)
     j = np.arange(len(owner)) - np.repeat(np.cumsum(count) - count, count)
@@ -212,6 +227,13 @@ def visibility_polygon(world: World, position: Sequence[float] | np.ndarray, r: 
     along = np.where(np.abs(den) > 1e-15, along, t[owner])
     radius = np.where(on_edge[owner], 0.0, np.where(arc[owner], r, np.clip(along, 0.0, r)))
     poly = p + radius[:, None] * ray
+    # A bounding ray nearly parallel to its edge meets the edge's line a rounding error
+    # beyond the vertex it was aimed at, and the ring then folds back along the next
+    # edge (an invalid polygon). Clamp points on an edge piece onto the segment.
+    piece = ~on_edge[owner] & ~arc[owner] & (along < r)
+    dd = np.einsum("ij,ij->i", d, d)
+    v = np.clip(np.einsum("ij,ij->i", poly - e[:, 0], d) / np.where(dd > 0, dd, 1.0), 0.0, 1.0)
+    poly = np.where(piece[:, None], e[:, 0] + v[:, None] * d, poly)
     # Drop consecutive duplicates (shared interval endpoints).
     step = np.diff(np.concatenate([poly, poly[:1]]), axis=0)
     poly = poly[np.einsum("ij,ij->i", step, step) > 1e-24]
