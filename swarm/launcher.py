@@ -144,6 +144,7 @@ class Launcher:
     def __post_init__(self) -> None:
         self._reported: list[Child] = []
         self.last_step = -1  # newest step whose targets were seen (live)
+        self.events: list[Event] = []  # every event seen (live)
         self.port = self.port or free_port()
         self.run_id = self.run_id or f"{keys_safe(self.scenario.name)}-{secrets.token_hex(3)}"
         self.inbox = Inbox()
@@ -200,6 +201,7 @@ class Launcher:
         self.bus.subscribe(keys.events(self.run_id), self.inbox.callback("event"))
         self.bus.subscribe(keys.robot_states(self.run_id), self._on_state)
         self.bus.subscribe(keys.targets(self.run_id), self._on_targets)
+        self.bus.subscribe(keys.events(self.run_id), self._on_event)
         self.bus.watch_tokens(keys.alive_all(self.run_id), lambda k, up: self.inbox.put("alive", (k, up)))
         m = len(self.scenario.robots)
         common = self._common()
@@ -212,6 +214,12 @@ class Launcher:
         for r in self.scenario.robots:
             self._spawn("robot", r.id, ["robot_agent", *common, "--id", r.id, "--wait-for", "coordinator,recorder", *timeouts])
         self._wait_event(lambda ev: ev.kind == "ready" and ev.source == "coordinator", f"the coordinator and {m} robots to be ready")
+
+    def _on_event(self, key: str, payload: bytes) -> None:
+        try:
+            self.events.append(Event.from_msgpack(payload))
+        except ProtocolError:
+            pass
 
     def _on_targets(self, key: str, payload: bytes) -> None:
         try:

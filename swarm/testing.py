@@ -29,7 +29,7 @@ import pytest
 from logs.reader import Recording, read_recording
 from swarm.launcher import Launcher
 from swarm.scenario import load_scenario
-from transport.messages import RobotState
+from transport.messages import Event, RobotState
 
 __all__ = ["SwarmHandle", "launch_swarm", "swarm_run"]
 
@@ -77,6 +77,21 @@ class SwarmHandle:
         while self._launcher.last_step < k:
             if time.monotonic() > deadline:
                 raise TimeoutError(f"step {k} not reached within {timeout:g} s (at step {self._launcher.last_step})")
+            time.sleep(0.01)
+
+    def events(self) -> list[Event]:
+        """Every lifecycle event seen so far (ready, lost, stale, joined, ...), live."""
+        return list(self._launcher.events)
+
+    def wait_for_event(self, kind: str, robot_id: str, timeout: float = 60.0) -> Event:
+        """Block until the coordinator announces ``kind`` ("lost", "joined", ...) for ``robot_id``."""
+        deadline = time.monotonic() + timeout
+        while True:
+            for ev in self._launcher.events:
+                if ev.kind == kind and ev.robot_id == robot_id and ev.source == "coordinator":
+                    return ev
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"no {kind!r} event for {robot_id} within {timeout:g} s")
             time.sleep(0.01)
 
     def robot_pid(self, robot_id: str) -> int:

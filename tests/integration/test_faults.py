@@ -39,12 +39,14 @@ def test_a_robot_killed_mid_run_is_lost_and_the_run_completes(swarm_run):
 def test_a_robot_that_hangs_is_dropped_then_readmitted_and_its_late_messages_are_dropped(swarm_run):
     import time
 
-    with swarm_run("convex", iterations=400, seed=2, step_timeout=2) as swarm:
+    iterations = 4000  # long enough for r3 to reconnect and be re-admitted before the end
+    with swarm_run("convex", iterations=iterations, seed=2, step_timeout=2) as swarm:
         swarm.wait_for_step(10)
         swarm.signal_robot("r3", signal.SIGSTOP)
         time.sleep(3.0)  # longer than the step timeout and the 1 s liveliness lease
         stopped_at = swarm.step
         swarm.signal_robot("r3", signal.SIGCONT)
+        swarm.wait_for_event("joined", "r3", timeout=60)
         summary = swarm.wait()
     log = parse_run(swarm.recording())
     gone = [e for e in log.events if e.kind in ("lost", "stale") and e.robot_id == "r3"]
@@ -52,8 +54,8 @@ def test_a_robot_that_hangs_is_dropped_then_readmitted_and_its_late_messages_are
     assert gone and back, [(e.kind, e.robot_id, e.step) for e in log.events]
     assert gone[0].step <= stopped_at < back[0].step
     assert "r3" not in log.targets[back[0].step - 1].robot_ids
-    assert all("r3" in log.targets[j].robot_ids for j in range(back[0].step, 400))
-    assert len(summary["J"]) == 400
+    assert all("r3" in log.targets[j].robot_ids for j in range(back[0].step, iterations))
+    assert len(summary["J"]) == iterations
 
 
 def test_a_robot_rejoins_and_the_team_grows_again(swarm_run):

@@ -11,6 +11,7 @@ from swarm.scenario import load_scenario
 from swarm.sim import simulate
 from transport import keys
 from transport.messages import RobotState, Targets
+from transport.presence import wait_for_roles
 from transport.zenoh_bus import ZenohBus, ZenohOptions
 
 pytestmark = pytest.mark.integration
@@ -45,6 +46,7 @@ def test_hostile_messages_are_dropped_counted_recorded_and_do_not_corrupt_the_ru
             ],
         }
         with ZenohBus(ZenohOptions(connect=[swarm.hub])) as bus:
+            wait_for_roles(bus, run, ["coordinator", "recorder"], 30.0, who="test")  # mesh links up
             for key, payloads in hostile.items():
                 for payload in payloads:
                     bus.publish(key, payload)
