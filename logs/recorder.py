@@ -93,7 +93,8 @@ class Recorder:
 
     def _finished(self, coordinator_done: bool, done: set[str], live: set[str]) -> bool:
         """The run is over once the coordinator is done and every robot still alive said so too."""
-        return self.until_done is not None and coordinator_done and (len(done) >= self.until_done or live <= done)
+        # With no robot alive (a replay carries no liveliness), wait for all M of them.
+        return self.until_done is not None and coordinator_done and (len(done) >= self.until_done or bool(live) and live <= done)
 
     def _channel(self, key: str) -> int:
         cid = self._channels.get(key)

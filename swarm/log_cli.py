@@ -47,7 +47,7 @@ def replay_main(
         print(f"{log}: verification failed after {result.verified} verified steps: {result.mismatch}")
         return 1
     if publish:
-        from transport.presence import wait_for_roles
+        from transport.presence import wait_for_departure, wait_for_roles
         from transport.zenoh_bus import ZenohBus
 
         with ZenohBus(transport) as bus:
@@ -56,6 +56,8 @@ def replay_main(
             wait_for_roles(bus, target_run, roles, 60.0, who="replay")
             t0 = time.perf_counter()
             n = replay.publish(rec, bus, rate=rate, topics=topics or (), start_s=start, end_s=end, run_id=run_id)
+            for role in roles:  # let what is still queued reach them before the session closes
+                wait_for_departure(bus, target_run, role, 10.0)
         print(f"published {n} messages in {time.perf_counter() - t0:.2f} s")
         return 0
     summary = replay.summarize(rec)
