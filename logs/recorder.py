@@ -106,7 +106,7 @@ class Recorder:
                     self._schemas[kind] = 0  # schemaless
                 else:
                     schema = LIVELINESS_SCHEMA if kind == "liveliness" else JSON_SCHEMAS[kind]
-                    self._schemas[kind] = self._writer.register_schema(schema["title"], "jsonschema", json.dumps(schema).encode())
+                    self._schemas[kind] = self._writer.register_schema(str(schema["title"]), "jsonschema", json.dumps(schema).encode())
             cid = self._writer.register_channel(key, "msgpack", self._schemas[kind], {"type": kind})
             self._channels[key] = cid
         return cid

@@ -12,6 +12,7 @@ import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
+from typing import TextIO
 
 import numpy as np
 
@@ -27,9 +28,9 @@ class Progress:
     """Iteration / J progress on stderr: one rewritten line on a terminal; otherwise a line
     at the first step, every 10% and at least every 5 s."""
 
-    def __init__(self, label: str, *, stream: object = None, enabled: bool = True) -> None:
+    def __init__(self, label: str, *, stream: TextIO | None = None, enabled: bool = True) -> None:
         self.label = label
-        self.stream = stream or sys.stderr
+        self.stream: TextIO = stream or sys.stderr
         self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
         self.enabled = enabled
         self.t0 = time.perf_counter()
@@ -45,10 +46,10 @@ class Progress:
                 return
             self._last = now
             end = "\n" if done else ""
-            print(f"\r{self.label}: step {k + 1}/{total}  J={J:.4f}{extra}  {now - self.t0:.1f}s   ", end=end, file=self.stream, flush=True)  # type: ignore[call-overload]
+            print(f"\r{self.label}: step {k + 1}/{total}  J={J:.4f}{extra}  {now - self.t0:.1f}s   ", end=end, file=self.stream, flush=True)
         elif done or k == 0 or (k + 1) % max(1, total // 10) == 0 or now - self._last >= 5.0:
             self._last = now
-            print(f"{self.label}: step {k + 1}/{total}  J={J:.4f}{extra}  {now - self.t0:.1f}s", file=self.stream, flush=True)  # type: ignore[call-overload]
+            print(f"{self.label}: step {k + 1}/{total}  J={J:.4f}{extra}  {now - self.t0:.1f}s", file=self.stream, flush=True)
 
 
 def default_out_dir(scenario: Scenario) -> Path:

@@ -213,7 +213,7 @@ class Targets:
         targets = _points(_field(obj, "targets", list), "targets", MAX_ROBOTS)
         if len(targets) != len(ids):
             raise ProtocolError("bad_shape", f"{len(targets)} targets for {len(ids)} robots")
-        J = _field(obj, "J", float | int)
+        J = _field(obj, "J", (float, int))
         if not math.isfinite(J):
             raise ProtocolError("non_finite", f"field 'J': {J!r}")
         return cls(
