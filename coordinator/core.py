@@ -24,6 +24,8 @@ class CoordinatorCore:
         self.mission = mission
         self.ids = tuple(r.id for r in mission.robots)  # the team of the current step, mission order
         self.optimizer = optimizer or make_optimizer(mission)
+        # A team change rebuilds the same kind of optimizer for the new team.
+        self._factory = type(optimizer) if optimizer is not None else make_optimizer
         self.iterations = mission.optimizer.iterations
         self.J: list[float] = []
         self.team_changes = 0
@@ -43,7 +45,7 @@ class CoordinatorCore:
         if new == self.ids:
             return False
         sub = dataclasses.replace(self.mission, robots=tuple(r for r in self.mission.robots if r.id in wanted))
-        self.optimizer = make_optimizer(sub)
+        self.optimizer = self._factory(sub)
         self.ids = new
         self.team_changes += 1
         return True

@@ -103,6 +103,7 @@ def register(name: str) -> Callable[[Callable[[Mission], Optimizer]], Callable[[
 
 def make_optimizer(mission: Mission, name: str | None = None) -> Optimizer:
     """The optimizer called ``name`` (default: the mission's algorithm)."""
+    import coordinator.baseline  # noqa: F401
     import coordinator.cao  # noqa: F401  (registration side effects)
     import coordinator.hybrid  # noqa: F401
     import coordinator.spsa  # noqa: F401

@@ -40,7 +40,7 @@ __all__ = [
     "ALGORITHMS",
 ]
 
-ALGORITHMS = ("cao", "spsa", "hybrid")
+ALGORITHMS = ("cao", "spsa", "hybrid", "baseline")
 
 
 @dataclass(frozen=True, slots=True)
