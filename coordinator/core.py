@@ -7,7 +7,7 @@ never the map: J and feasibility come from the polygons the robots report.
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 
 import numpy as np
 
@@ -25,7 +25,7 @@ class CoordinatorCore:
         self.ids = tuple(r.id for r in mission.robots)  # the team of the current step, mission order
         self.optimizer = optimizer or make_optimizer(mission)
         # A team change rebuilds the same kind of optimizer for the new team.
-        self._factory = type(optimizer) if optimizer is not None else make_optimizer
+        self._factory: Callable[[Mission], Optimizer] = type(optimizer) if optimizer is not None else make_optimizer  # type: ignore[assignment]
         self.iterations = mission.optimizer.iterations
         self.J: list[float] = []
         self.team_changes = 0

@@ -177,9 +177,10 @@ def access_control(cfg: SecureConfig) -> dict[str, object]:
 
 def tls_settings(cfg: SecureConfig) -> dict[str, object]:
     """``transport/link/tls``: mutual TLS with this identity's certificate on both listen and connect sides."""
-    cert, key = str(cert_path(cfg.cert_dir, cfg.name)), str(key_path(cfg.cert_dir, cfg.name))
+    d = Path(cfg.cert_dir).absolute()  # the session may resolve paths from elsewhere
+    cert, key = str(cert_path(d, cfg.name)), str(key_path(d, cfg.name))
     return {
-        "root_ca_certificate": str(ca_path(cfg.cert_dir)),
+        "root_ca_certificate": str(ca_path(d)),
         "listen_certificate": cert,
         "listen_private_key": key,
         "connect_certificate": cert,
