@@ -1,4 +1,4 @@
-"""``python -m bench runtime [--quick]``: measure, then write bench/results/<name>.json and .md."""
+"""``python -m bench runtime`` or ``python -m bench quality [--quick]``: measure, then write bench/results/<name>.json and .md."""
 
 from __future__ import annotations
 
@@ -10,14 +10,37 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m bench")
     sub = parser.add_subparsers(dest="which", required=True)
     p = sub.add_parser("runtime", help="swarm run vs swarm sim per-step time, and scaling with robot processes")
-    p.add_argument("--robots", default="8,16,32", help="team sizes for the scaling runs (default 8,16,32)")
-    p.add_argument("--iterations", type=int, default=100)
+    p.add_argument("--robots", default="4,8,16,32,64", help="team sizes for the scaling runs (default 4,8,16,32,64)")
+    p.add_argument("--iterations", type=int, default=100, help="steps per run of the run-vs-sim scenarios (default 100)")
+    p.add_argument("--scale-iterations", type=int, default=50, help="steps per scaling run (default 50)")
+    p.add_argument("--startup-timeout", type=float, default=90.0, help="seconds from launch to the coordinator's ready (default 90)")
+    p.add_argument("--keep", default=None, metavar="DIR", help="keep every run's recording and logs here (default: kept only if a run fails)")
     p.add_argument("--out", default="bench/results")
+    q = sub.add_parser("quality", help="coverage J of CAO, SPSA, hybrid and baseline against an offline oracle")
+    q.add_argument("--quick", action="store_true", help="2 seeds, 150 steps, convex only, a cheap oracle (default --out bench/results/quick)")
+    q.add_argument("--workers", type=int, default=2, help="worker processes (default 2; 1 runs everything in this process)")
+    q.add_argument("--out", default=None, help="output directory (default bench/results)")
     args = parser.parse_args(argv)
     if args.which == "runtime":
         from bench.runtime import run
 
-        run(robots=[int(m) for m in args.robots.split(",") if m], iterations=args.iterations, out=args.out)
+        run(
+            robots=[int(m) for m in args.robots.split(",") if m],
+            iterations=args.iterations,
+            scale_iterations=args.scale_iterations,
+            startup_timeout=args.startup_timeout,
+            keep=args.keep,
+            out=args.out,
+            command=" ".join(["python -m bench", *(sys.argv[1:] if argv is None else argv)]),
+        )
+    elif args.which == "quality":
+        from bench import quality
+
+        command = " ".join(["python -m bench", *(sys.argv[1:] if argv is None else argv)])
+        if args.quick:
+            quality.run(**quality.QUICK, workers=args.workers, out=args.out or "bench/results/quick", command=command)
+        else:
+            quality.run(workers=args.workers, out=args.out or "bench/results", command=command)
     return 0
 
 

@@ -151,6 +151,19 @@ class Launcher:
         self.alive_robots: set[str] = set()
 
     @property
+    def lease_ms(self) -> int:
+        """Zenoh link lease for every process of this run.
+
+        Keep-alives go over every link of the full mesh, (M + 3)^2 / 2 of them, and a
+        lease shorter than the busiest process's scheduling delays makes links expire
+        under load: measured here, a 66-process mesh with a 1 s lease spent 1.75 of 2
+        cores on keep-alives and dropped links, with 10 s it was quiet. A killed
+        process is seen at once either way (its sockets close); only a hung one
+        waits for the lease.
+        """
+        return max(2000, 125 * len(self.scenario.robots))
+
+    @property
     def hub(self) -> str:
         return f"{'tls' if self.secure else 'tcp'}/127.0.0.1:{self.port}"
 
@@ -168,6 +181,7 @@ class Launcher:
             "--seed", str(sc.seed),
             "--algorithm", sc.optimizer.algorithm,
         ]  # fmt: skip
+        args += ["--lease-ms", str(self.lease_ms)]
         if self.zenoh_config:
             args += ["--zenoh-config", str(self.zenoh_config)]
         if self.secure:
@@ -195,7 +209,12 @@ class Launcher:
         self._old_handlers = _interrupt_on_termination()
         self.out.mkdir(parents=True, exist_ok=True)
         self.bus = ZenohBus(
-            ZenohOptions(listen=[self.hub], config_file=self.zenoh_config, secure=SecureConfig.load(self.secure, "launcher", self.run_id) if self.secure else None)
+            ZenohOptions(
+                listen=[self.hub],
+                config_file=self.zenoh_config,
+                lease_ms=self.lease_ms,
+                secure=SecureConfig.load(self.secure, "launcher", self.run_id) if self.secure else None,
+            )
         )
         self.bus.subscribe(keys.targets(self.run_id), self.inbox.callback("targets"))
         self.bus.subscribe(keys.events(self.run_id), self.inbox.callback("event"))

@@ -28,6 +28,10 @@ def add_transport_arguments(p: argparse.ArgumentParser, *, listen_default: str =
     g.add_argument(
         "--secure", type=Path, metavar="DIR", help="mutual TLS and access control with the certificates in DIR (see 'swarm certs'); endpoints become tls/..."
     )
+    g.add_argument(
+        "--lease-ms", type=int, default=None, metavar="MS",
+        help="Zenoh link lease: a hung peer is declared gone after this long (default 2000; swarm run scales it with the team)",
+    )  # fmt: skip
     p.set_defaults(_listen_default=listen_default)
 
 
@@ -54,7 +58,17 @@ def transport_options(args: argparse.Namespace, *, mode: str = "peer", identity:
             raise SwarmError("--secure: give --run-id, the run whose access rules apply")
         secure = SecureConfig.load(args.secure, name, _check_run_id(args.run_id))
         listen_default = "tls/" + listen_default.removeprefix("tcp/")
-    return ZenohOptions(listen=args.listen or [listen_default], connect=args.connect, mode=mode, config_file=args.zenoh_config, secure=secure)
+    lease = getattr(args, "lease_ms", None)
+    if lease is not None and lease < 100:
+        raise SwarmError(f"--lease-ms must be at least 100, got {lease}")
+    return ZenohOptions(
+        listen=args.listen or [listen_default],
+        connect=args.connect,
+        mode=mode,
+        config_file=args.zenoh_config,
+        secure=secure,
+        **({"lease_ms": lease} if lease is not None else {}),
+    )
 
 
 def _overrides(p: argparse.ArgumentParser) -> None:

@@ -35,7 +35,7 @@ class ZenohOptions:
     connect: Sequence[str] = ()
     mode: str = "peer"
     config_file: Path | None = None
-    lease_ms: int = 1000  # liveliness loss seen within ~lease after SIGSTOP
+    lease_ms: int = 2000  # a hung peer's liveliness is lost after about this long (a killed one at once)
     extra: dict[str, object] = field(default_factory=dict)  # more "path": value overrides
     secure: SecureConfig | None = None  # mutual TLS + access control; endpoints must then be tls/...
 
@@ -51,6 +51,9 @@ class ZenohOptions:
             "connect/endpoints": list(self.connect),
             "transport/link/tx/lease": self.lease_ms,
             "transport/link/tx/keep_alive": 4,
+            # Our messages are a few KB: shared-memory segments (16 MiB per publisher, mapped
+            # by every receiver) cost far more memory than they save in copies.
+            "transport/shared_memory/enabled": False,
         }
         settings.update(self.extra)
         if self.secure is not None:
