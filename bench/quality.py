@@ -28,12 +28,9 @@ from typing import Any
 import numpy as np
 
 from bench.oracle import oracle
-from coordinator.core import CoordinatorCore
-from coordinator.optimizer import make_optimizer
-from swarm.clock import Clock, SystemClock
+from swarm.clock import Clock
 from swarm.scenario import Scenario, SensorSettings, builtin_names, load_scenario
-from swarm.sim import SimResult, make_robot, true_coverage
-from transport.messages import RobotState, Targets
+from swarm.sim import SimResult, simulate, true_coverage
 
 __all__ = [
     "METHODS",
@@ -65,31 +62,8 @@ def make_scenario(name: str, *, noise: str, seed: int, iterations: int) -> Scena
 
 
 def run_loop(scenario: Scenario, method: str, *, clock: Clock | None = None) -> SimResult:
-    """:func:`swarm.sim.simulate` with optimizer ``method`` (any registered name, "baseline" too)."""
-    t0 = time.perf_counter()
-    clock = clock or SystemClock()
-    world = scenario.world()
-    robots = [make_robot(scenario, i, world, clock=clock) for i in range(len(scenario.robots))]
-    mission = scenario.mission()
-    coord = CoordinatorCore(mission, optimizer=make_optimizer(mission, method))
-    noisy = scenario.sensor.pose_noise > 0 or scenario.sensor.range_noise > 0
-    result = SimResult(scenario)
-    K = scenario.optimizer.iterations
-    t1 = time.perf_counter()
-    for k in range(K):
-        truth = np.array([rb.motion.position() for rb in robots])
-        states = {rb.robot_id: RobotState.from_msgpack(rb.sense(k).to_msgpack()) for rb in robots}
-        targets = Targets.from_msgpack(coord.step(k, states, t_ns=clock.now_ns()).to_msgpack())
-        result.J.append(targets.J)
-        result.J_true.append(true_coverage(world, truth, scenario.ranges) if noisy else targets.J)
-        result.positions.append(truth.tolist())
-        if not targets.final:
-            for rb in robots:
-                rb.act(targets)
-    result.loop_s = time.perf_counter() - t1
-    result.distance = [rb.distance for rb in robots]
-    result.wall_s = time.perf_counter() - t0
-    return result
+    """:func:`swarm.sim.simulate` with optimizer ``method`` (any of swarm.scenario.ALGORITHMS)."""
+    return simulate(scenario.replace(algorithm=method), clock=clock)
 
 
 # --- statistics ----------------------------------------------------------------------
