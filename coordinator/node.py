@@ -11,7 +11,7 @@ from __future__ import annotations
 import json
 import time
 from collections import defaultdict
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
 from coordinator.core import CoordinatorCore
@@ -48,6 +48,7 @@ class CoordinatorNode:
         step_timeout: float = 30.0,
         clock: Clock | None = None,
         start_step: int = 0,
+        preload: Mapping[str, RobotState] | None = None,
     ) -> None:
         self.core = core
         self.bus = bus
@@ -63,6 +64,9 @@ class CoordinatorNode:
         self._ready: set[str] = set()
         self._alive: set[str] = set()  # robots whose liveliness token is seen
         self._decided = start_step - 1  # last step whose targets were published
+        for rid, st in (preload or {}).items():  # resuming: states of start_step already recorded
+            if rid in self.team and st.step == start_step:
+                self._states[start_step][rid] = st
         self.start_step = start_step
         self.active: list[str] = list(core.ids)  # the team expected at the next step
         self._announced_lost: set[str] = set()

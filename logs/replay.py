@@ -145,19 +145,24 @@ def check(rec: Recording) -> CheckResult:
     return _replay_into(rec)[1]
 
 
-def rebuild(rec: Recording) -> tuple[Any, int]:
-    """A coordinator core in the state the recorded coordinator left it, and the next step.
+def rebuild(rec: Recording) -> tuple[Any, int, dict[str, RobotState]]:
+    """A coordinator core in the state the recorded coordinator left it, the next step, and its states.
 
     For ``swarm coordinator --resume``: the optimizer is rebuilt by replaying
     every recorded step (and checking it), so the resumed run continues the
-    same J sequence. Raises LogError if the recording does not verify.
+    same J sequence. The states already recorded for the next step are
+    returned too: a coordinator killed while its last targets were on the wire
+    may have reached the robots but not the recorder, and those robots have
+    moved on; deciding that step again from the recorded states gives the same
+    targets. Raises LogError if the recording does not verify.
     """
     core, result = _replay_into(rec)
     if not result.ok:
         raise LogError(f"{rec.path}: cannot resume from a recording that does not verify: {result.mismatch}")
-    if parse_run(rec).targets[result.verified - 1].final:
+    log = parse_run(rec)
+    if log.targets[result.verified - 1].final:
         raise LogError(f"{rec.path}: the recorded run already finished (step {result.verified - 1} was final)")
-    return core, result.verified
+    return core, result.verified, dict(log.states.get(result.verified, {}))
 
 
 def summarize(rec: Recording) -> dict[str, Any]:

@@ -154,12 +154,17 @@ class RobotAgent:
 
     def _await_targets(self, k: int | None, state: RobotState | None) -> Targets | None:
         first = k is None or k == 0
+        resend = False  # a new coordinator appeared: repeat our state until it decides
         while True:
-            item = self.inbox.get(self.resend_ready if first else 3600.0)
+            item = self.inbox.get(self.resend_ready if first or resend else 3600.0)
             if item is None:
                 if first and k == 0:
                     # A peer that joined the mesh late may have missed "ready" (repeats are ignored).
                     self._event("ready", detail="repeated: no targets yet")
+                if resend:
+                    # Its token can reach us before the link its subscriptions travel on:
+                    # a state sent too early is lost, so repeat it (repeats are dropped and counted).
+                    self.bus.publish(keys.robot_state(self.run_id, self.id), self._state_bytes)
                 continue
             kind, (key, payload) = item
             if kind == "coordinator":
@@ -168,6 +173,7 @@ class RobotAgent:
                     self._event("waiting", step=k if k is not None else -1, detail="coordinator lost: holding position")
                 elif self.waiting and state is not None:
                     self.waiting = False
+                    resend = True
                     self.bus.publish(keys.robot_state(self.run_id, self.id), self._state_bytes)
                 continue
             if kind == "coordinator_event":

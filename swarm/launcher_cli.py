@@ -179,12 +179,13 @@ def coordinator_main(args: argparse.Namespace) -> int:
     sc = _scenario(args)
     mission = sc.mission()  # the team, settings and free area: never the obstacles
     core, start_step = CoordinatorCore(mission), 0
+    preload: dict[str, Any] = {}
     if args.resume is not None:
         from logs.reader import read_recording
         from logs.replay import rebuild
 
-        core, start_step = rebuild(read_recording(args.resume))
-        print(f"coordinator: resuming at step {start_step} from {args.resume}", flush=True)
+        core, start_step, preload = rebuild(read_recording(args.resume))
+        print(f"coordinator: resuming at step {start_step} from {args.resume} ({len(preload)} of its states recorded)", flush=True)
     with ZenohBus(transport_options(args)) as bus:
         node = CoordinatorNode(
             core,
@@ -194,6 +195,7 @@ def coordinator_main(args: argparse.Namespace) -> int:
             startup_timeout=args.startup_timeout,
             step_timeout=args.step_timeout,
             start_step=start_step,
+            preload=preload,
         )
         J = node.run()
     print(f"coordinator: {len(J)} steps, J last {J[-1]:.4f}, dropped {dict(node.stats.drops) or 'none'}")
