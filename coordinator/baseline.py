@@ -15,8 +15,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from coordinator.cao import perturbations, step_size
 from coordinator.optimizer import Feasibility, register
-from swarm.rng import stream
 from swarm.scenario import Mission
 
 __all__ = ["Baseline"]
@@ -41,13 +41,11 @@ class Baseline:
 
     def alpha(self, step: int) -> float:
         """Eq. (7): alpha_k = c / (k + 1)^eta, metres (CAO's schedule)."""
-        return self.settings.c / (step + 1) ** self.settings.eta
+        return step_size(self.settings, step)
 
     def trials(self, step: int, base: np.ndarray) -> np.ndarray:
         """(N, M, 2): base + alpha_k * zeta, zeta ~ N(0, 1) drawn per robot per step."""
-        N = self.settings.N
-        zeta = np.stack([stream(self.mission.seed, "baseline", robot=rid, step=step).standard_normal((N, 2)) for rid in self.ids], axis=1)
-        return base[None, :, :] + self.alpha(step) * zeta
+        return perturbations(self.mission, "baseline", self.ids, step, base)
 
     def propose(self, step: int, positions: np.ndarray, feasible: Feasibility) -> np.ndarray:
         x = np.asarray(positions, dtype=float)

@@ -14,9 +14,9 @@ import numpy as np
 
 from coordinator.optimizer import Feasibility, register
 from swarm.rng import stream
-from swarm.scenario import Mission
+from swarm.scenario import Mission, OptimizerSettings
 
-__all__ = ["CAO", "Regressor"]
+__all__ = ["CAO", "Regressor", "step_size", "perturbations"]
 
 
 class Regressor:
@@ -65,6 +65,18 @@ def fit_theta(phi: np.ndarray, J: np.ndarray) -> tuple[np.ndarray, np.ndarray, n
     return theta, mean, scale
 
 
+def step_size(settings: OptimizerSettings, step: int) -> float:
+    """Eq. (7): alpha_k = c / (k + 1)^eta, metres."""
+    return settings.c / (step + 1) ** settings.eta
+
+
+def perturbations(mission: Mission, purpose: str, ids: tuple[str, ...], step: int, base: np.ndarray) -> np.ndarray:
+    """(N, M, 2): base + alpha_k * zeta, zeta ~ N(0, 1) from each robot's own stream for ``step``."""
+    N = mission.optimizer.N
+    zeta = np.stack([stream(mission.seed, purpose, robot=rid, step=step).standard_normal((N, 2)) for rid in ids], axis=1)
+    return base[None, :, :] + step_size(mission.optimizer, step) * zeta
+
+
 @register("cao")
 class CAO:
     """The CAO controller for a fixed team (see module docstring)."""
@@ -85,13 +97,11 @@ class CAO:
 
     def alpha(self, step: int) -> float:
         """Eq. (7): alpha_k = c / (k + 1)^eta, metres."""
-        return self.settings.c / (step + 1) ** self.settings.eta
+        return step_size(self.settings, step)
 
     def candidates(self, step: int, positions: np.ndarray) -> np.ndarray:
         """(N, M, 2): x + alpha_k * zeta, zeta ~ N(0, 1) drawn per robot per step."""
-        N = self.settings.N
-        zeta = np.stack([stream(self.mission.seed, "candidates", robot=rid, step=step).standard_normal((N, 2)) for rid in self.ids], axis=1)
-        return positions[None, :, :] + self.alpha(step) * zeta
+        return perturbations(self.mission, "candidates", self.ids, step, positions)
 
     def propose(self, step: int, positions: np.ndarray, feasible: Feasibility) -> np.ndarray:
         x = np.asarray(positions, dtype=float)

@@ -402,7 +402,7 @@ def summary_from_recording(path: Path, scenario: Scenario) -> dict[str, Any]:
     without pose noise); ``J_true`` is the noiseless J at those positions.
     """
     from logs.reader import read_recording
-    from swarm.sim import true_coverage
+    from swarm.sim import run_summary, true_coverage
 
     rec = read_recording(path)
     ids = [r.id for r in scenario.robots]
@@ -439,15 +439,7 @@ def summary_from_recording(path: Path, scenario: Scenario) -> dict[str, Any]:
     J_list = [J[k] for k in steps]
     J_true = [true_coverage(world, np.array(p), scenario.ranges) for p in positions] if noisy else J_list
     return {
-        "scenario": scenario.name,
-        "algorithm": scenario.optimizer.algorithm,
-        "seed": scenario.seed,
-        "iterations": scenario.optimizer.iterations,
-        "robots": [{"id": r.id, "range": r.range} for r in scenario.robots],
-        "J": J_list,
-        "J_true": J_true,
-        "positions": positions,
-        "final_positions": positions[-1] if positions else [],
+        **run_summary(scenario, J=J_list, J_true=J_true, positions=positions),
         "messages": counts,
         "dropped": dropped,  # by the coordinator, by reason
         "malformed_recorded": malformed,  # undecodable messages in the recording, by reason

@@ -26,7 +26,7 @@ from swarm.geometry import World, coverage, visibility_polygon
 from swarm.scenario import Scenario
 from transport.messages import RobotState, Targets
 
-__all__ = ["SimResult", "simulate", "true_coverage", "make_robot"]
+__all__ = ["SimResult", "simulate", "true_coverage", "make_robot", "run_summary"]
 
 Progress = Callable[[int, int, float], None]
 
@@ -42,17 +42,8 @@ class SimResult:
     loop_s: float = 0.0
 
     def summary(self) -> dict[str, Any]:
-        sc = self.scenario
         return {
-            "scenario": sc.name,
-            "algorithm": sc.optimizer.algorithm,
-            "seed": sc.seed,
-            "iterations": sc.optimizer.iterations,
-            "robots": [{"id": r.id, "range": r.range} for r in sc.robots],
-            "J": self.J,
-            "J_true": self.J_true,
-            "positions": self.positions,
-            "final_positions": self.positions[-1] if self.positions else [],
+            **run_summary(self.scenario, J=self.J, J_true=self.J_true, positions=self.positions),
             "distance": self.distance,
             "wall_s": round(self.wall_s, 4),
             "loop_s": round(self.loop_s, 4),
@@ -63,6 +54,21 @@ class SimResult:
         path = out_dir / "summary.json"
         path.write_text(json.dumps(self.summary()))
         return path
+
+
+def run_summary(sc: Scenario, *, J: list[float], J_true: list[float], positions: list[Any]) -> dict[str, Any]:
+    """The fields every ``summary.json`` has, from ``swarm sim`` and ``swarm run`` alike."""
+    return {
+        "scenario": sc.name,
+        "algorithm": sc.optimizer.algorithm,
+        "seed": sc.seed,
+        "iterations": sc.optimizer.iterations,
+        "robots": [{"id": r.id, "range": r.range} for r in sc.robots],
+        "J": J,
+        "J_true": J_true,
+        "positions": positions,
+        "final_positions": positions[-1] if positions else [],
+    }
 
 
 def make_robot(scenario: Scenario, index: int, world: World, *, clock: Clock | None = None) -> RobotCore:
