@@ -49,6 +49,7 @@ class CoordinatorNode:
         clock: Clock | None = None,
         start_step: int = 0,
         preload: Mapping[str, RobotState] | None = None,
+        last_targets: bytes | None = None,
     ) -> None:
         self.core = core
         self.bus = bus
@@ -71,6 +72,10 @@ class CoordinatorNode:
         self.active: list[str] = list(core.ids)  # the team expected at the next step
         self._announced_lost: set[str] = set()
         self._published: dict[bytes, int] = {}  # our own targets, to tell them from spoofed ones
+        self._last_targets = last_targets  # the newest targets, re-sent to a robot that missed them
+        self._resent: set[str] = set()
+        if last_targets is not None:
+            self._published[last_targets] = start_step - 1
 
     def _event(self, kind: str, step: int = -1, detail: str = "", robot_id: str = "") -> None:
         ev = Event(kind=kind, source="coordinator", robot_id=robot_id, step=step, detail=detail, t_ns=self.clock.now_ns())
@@ -113,6 +118,12 @@ class CoordinatorNode:
             return
         if st.step <= self._decided:
             self.stats.drops["late"] += 1
+            if st.step == self._decided and self._last_targets is not None and st.robot_id not in self._resent:
+                # It missed our last targets (lost with a coordinator that died while sending them):
+                # send them again, the same bytes; robots that have them drop the copy.
+                self._resent.add(st.robot_id)
+                self.bus.publish(keys.targets(self.run_id), self._last_targets)
+                self.stats.drops["resent_targets"] += 1
             return
         if st.robot_id in self._states[st.step]:
             self.stats.drops["duplicate"] += 1
@@ -192,6 +203,7 @@ class CoordinatorNode:
                 self._decided = k
                 data = targets.to_msgpack()
                 self._published[data] = k
+                self._last_targets, self._resent = data, set()
                 if len(self._published) > 64:  # our own echo arrives within a few steps
                     self._published.pop(next(iter(self._published)))
                 self.bus.publish(keys.targets(self.run_id), data)

@@ -145,7 +145,7 @@ def check(rec: Recording) -> CheckResult:
     return _replay_into(rec)[1]
 
 
-def rebuild(rec: Recording) -> tuple[Any, int, dict[str, RobotState]]:
+def rebuild(rec: Recording) -> tuple[Any, int, dict[str, RobotState], bytes]:
     """A coordinator core in the state the recorded coordinator left it, the next step, and its states.
 
     For ``swarm coordinator --resume``: the optimizer is rebuilt by replaying
@@ -154,7 +154,8 @@ def rebuild(rec: Recording) -> tuple[Any, int, dict[str, RobotState]]:
     returned too: a coordinator killed while its last targets were on the wire
     may have reached the robots but not the recorder, and those robots have
     moved on; deciding that step again from the recorded states gives the same
-    targets. Raises LogError if the recording does not verify.
+    targets. Last, the recorded bytes of the newest targets, for robots that
+    missed them. Raises LogError if the recording does not verify.
     """
     core, result = _replay_into(rec)
     if not result.ok:
@@ -162,7 +163,8 @@ def rebuild(rec: Recording) -> tuple[Any, int, dict[str, RobotState]]:
     log = parse_run(rec)
     if log.targets[result.verified - 1].final:
         raise LogError(f"{rec.path}: the recorded run already finished (step {result.verified - 1} was final)")
-    return core, result.verified, dict(log.states.get(result.verified, {}))
+    last = log.targets[result.verified - 1]
+    return core, result.verified, dict(log.states.get(result.verified, {})), last.to_msgpack()
 
 
 def summarize(rec: Recording) -> dict[str, Any]:

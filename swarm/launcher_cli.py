@@ -180,11 +180,12 @@ def coordinator_main(args: argparse.Namespace) -> int:
     mission = sc.mission()  # the team, settings and free area: never the obstacles
     core, start_step = CoordinatorCore(mission), 0
     preload: dict[str, Any] = {}
+    last_targets: bytes | None = None
     if args.resume is not None:
         from logs.reader import read_recording
         from logs.replay import rebuild
 
-        core, start_step, preload = rebuild(read_recording(args.resume))
+        core, start_step, preload, last_targets = rebuild(read_recording(args.resume))
         print(f"coordinator: resuming at step {start_step} from {args.resume} ({len(preload)} of its states recorded)", flush=True)
     with ZenohBus(transport_options(args)) as bus:
         node = CoordinatorNode(
@@ -196,6 +197,7 @@ def coordinator_main(args: argparse.Namespace) -> int:
             step_timeout=args.step_timeout,
             start_step=start_step,
             preload=preload,
+            last_targets=last_targets,
         )
         J = node.run()
     print(f"coordinator: {len(J)} steps, J last {J[-1]:.4f}, dropped {dict(node.stats.drops) or 'none'}")

@@ -125,7 +125,8 @@ def test_robots_hold_when_the_coordinator_dies_and_a_resumed_one_continues_the_s
     assert log.steps == list(range(200))
     J = [log.targets[k].J for k in log.steps]
     # The resumed coordinator continued exactly where the dead one stopped: same J as one uninterrupted run.
-    assert J == simulate(load_scenario("convex").replace(iterations=200, seed=1)).J
+    faults = [(e.kind, e.robot_id, e.step) for e in log.events if e.source == "coordinator" and e.kind not in ("ready", "done")]
+    assert J == simulate(load_scenario("convex").replace(iterations=200, seed=1)).J, (resumed.stdout, faults, max(steps))
     assert np.isfinite(J).all()
 
 
