@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import signal
 import sys
 import tempfile
@@ -22,18 +21,7 @@ import numpy as np
 
 from bench.scenarios import scattered
 from logs.replay import parse_run
-from swarm.testing import launch_swarm
-
-
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    try:
-        return Path(f"/proc/{pid}/stat").read_text().split(")")[-1].split()[0] != "Z"
-    except OSError:
-        return False
+from swarm.testing import launch_swarm, pid_alive
 
 
 def drill(*, robots: int = 16, kills: int = 4, iterations: int = 600, seed: int = 7, out: Path) -> dict[str, Any]:
@@ -67,7 +55,7 @@ def drill(*, robots: int = 16, kills: int = 4, iterations: int = 600, seed: int 
         "faults_seen": summary["faults"],
         "completed": log.steps == list(range(iterations)),
         "steps_missing_a_state": incomplete,
-        "processes_left": [p for p in pids if _alive(p)],
+        "processes_left": [p for p in pids if pid_alive(p)],
         "recording_complete": summary["recording_complete"],
         "team_size": team_size,
         "J": summary["J"],

@@ -31,7 +31,20 @@ from swarm.launcher import Launcher
 from swarm.scenario import load_scenario
 from transport.messages import Event, RobotState
 
-__all__ = ["SwarmHandle", "launch_swarm", "swarm_run"]
+__all__ = ["SwarmHandle", "launch_swarm", "swarm_run", "pid_alive"]
+
+
+def pid_alive(pid: int) -> bool:
+    """Whether process ``pid`` still runs (a zombie counts as gone): for "nothing left behind" checks."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().split(")")[-1].split()[0] != "Z"
+    except OSError:
+        return False
 
 
 class SwarmHandle:

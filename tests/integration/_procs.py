@@ -1,22 +1,11 @@
 """Process helpers shared by the integration tests."""
 
-import os
 import subprocess
 import time
 
+from swarm.testing import pid_alive
 
-
-def pid_alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    # A zombie is dead for our purposes.
-    try:
-        with open(f"/proc/{pid}/stat") as f:
-            return f.read().split(")")[-1].split()[0] != "Z"
-    except OSError:
-        return False
+__all__ = ["pid_alive", "swarm_children_of", "wait_until"]
 
 
 def swarm_children_of(pid: int) -> list[int]:
