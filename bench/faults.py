@@ -21,7 +21,7 @@ import numpy as np
 
 from bench.scenarios import scattered
 from logs.replay import parse_run
-from swarm.testing import launch_swarm, pid_alive
+from swarm.app.testing import launch_swarm, pid_alive
 
 
 def drill(*, robots: int = 16, kills: int = 4, iterations: int = 600, seed: int = 7, out: Path) -> dict[str, Any]:

@@ -14,7 +14,7 @@ A configuration is admissible when every robot is in free space at least
 ``2 * radius``. Robots are placed anywhere in free space, whether or not a
 controller could drive them there, so the oracle's J is a target to compare
 with, not a bound: a controller may beat it. The reported J is recomputed from
-scratch on the returned configuration (:func:`swarm.sim.true_coverage`).
+scratch on the returned configuration (:func:`swarm.app.sim.true_coverage`).
 :func:`upper_bound` is the trivial bound min(1, sum(pi r_i^2) / free area).
 """
 
@@ -28,8 +28,8 @@ import numpy as np
 import shapely
 from shapely.geometry import Polygon
 
-from swarm.geometry import World, as_polygon, visibility_polygon
-from swarm.sim import true_coverage
+from swarm.domain.geometry import World, as_polygon, visibility_polygon
+from swarm.app.sim import true_coverage
 
 __all__ = ["OracleResult", "oracle", "upper_bound", "admissible", "lattice"]
 

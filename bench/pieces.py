@@ -1,10 +1,10 @@
 """Cost of the pieces of one step, in this process, as the map and the team grow.
 
-* sensing: ``swarm.geometry.visibility_polygon`` per robot vs the number of
+* sensing: ``swarm.domain.geometry.visibility_polygon`` per robot vs the number of
   obstacle edges, at the scaling scenarios' range (6 m) and with every edge in
   range (the sweep casts one ray per critical direction against every edge in
   range, so it grows about quadratically in those edges);
-* the coordinator, vs the team size M: J (``swarm.geometry.coverage``, the
+* the coordinator, vs the team size M: J (``swarm.domain.geometry.coverage``, the
   shapely union), the feasibility oracle (each polygon shrunk by the body
   radius) and one CAO step (observe + propose: N candidates, the windowed
   least-squares fit of eq. (6), the surrogate's argmax);
@@ -29,9 +29,9 @@ import numpy as np
 from bench.pingpong import percentile
 from bench.scenarios import scattered
 from coordinator.cao import CAO, fit_theta
-from coordinator.optimizer import Feasibility
-from swarm.geometry import World, coverage, visibility_polygon
-from swarm.scenario import Mission, parse_scenario
+from swarm.domain.feasibility import Feasibility
+from swarm.domain.geometry import World, coverage, visibility_polygon
+from swarm.domain.scenario import Mission, parse_scenario
 
 __all__ = ["time_call", "boxes_world", "free_positions", "visibility_vs_edges", "coordinator_vs_team", "cao_vs_terms", "run"]
 

@@ -28,9 +28,9 @@ from typing import Any
 import numpy as np
 
 from bench.oracle import oracle
-from swarm.clock import Clock
-from swarm.scenario import Scenario, SensorSettings, builtin_names, load_scenario
-from swarm.sim import SimResult, simulate, true_coverage
+from swarm.domain.clock import Clock
+from swarm.domain.scenario import Scenario, SensorSettings, builtin_names, load_scenario
+from swarm.app.sim import SimResult, simulate, true_coverage
 
 __all__ = [
     "METHODS",
@@ -62,7 +62,7 @@ def make_scenario(name: str, *, noise: str, seed: int, iterations: int) -> Scena
 
 
 def run_loop(scenario: Scenario, method: str, *, clock: Clock | None = None) -> SimResult:
-    """:func:`swarm.sim.simulate` with optimizer ``method`` (any of swarm.scenario.ALGORITHMS)."""
+    """:func:`swarm.app.sim.simulate` with optimizer ``method`` (any of swarm.domain.scenario.ALGORITHMS)."""
     return simulate(scenario.replace(algorithm=method), clock=clock)
 
 

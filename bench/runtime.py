@@ -58,10 +58,10 @@ import numpy as np
 from bench import pieces, pingpong
 from bench.pingpong import percentile
 from bench.scenarios import scattered
-from swarm.errors import SwarmError
-from swarm.launcher import Launcher
-from swarm.scenario import Scenario, load_scenario
-from swarm.sim import simulate
+from swarm.domain.errors import SwarmError
+from swarm.app.launcher import Launcher
+from swarm.domain.scenario import Scenario, load_scenario
+from swarm.app.sim import simulate
 
 __all__ = ["run", "markdown", "breakdown", "timeline", "diagnose", "ProcWatch", "read_proc", "machine_busy_s", "RUN_VS_SIM"]
 
@@ -413,10 +413,10 @@ def breakdown(mcap: Path, sc: Scenario, *, cores: int | None = None, max_sense_c
     ``sense_every``-th step so at most ``max_sense_calls`` polygons are computed.
     """
     from coordinator.core import CoordinatorCore
-    from coordinator.optimizer import Feasibility
+    from swarm.domain.feasibility import Feasibility
     from logs.reader import read_recording
     from logs.replay import parse_run
-    from swarm.geometry import coverage, visibility_polygon
+    from swarm.domain.geometry import coverage, visibility_polygon
     from transport.messages import ProtocolError, RobotState, Targets
 
     cores = cores or os.cpu_count() or 1

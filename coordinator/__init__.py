@@ -1,6 +1,13 @@
-"""The coordinator: the Optimizer plug-ins (CAO, SPSA, hybrid), feasibility, the step loop."""
+"""The coordinator: the step loop (J from the robots' polygons, no map) and the built-in optimizers.
 
+The built-ins (CAO, SPSA, hybrid, baseline) are found by name through the
+``swarm.optimizers`` entry-point group, like any third-party optimizer.
+"""
+
+from coordinator.baseline import Baseline
+from coordinator.cao import CAO
 from coordinator.core import CoordinatorCore
-from coordinator.optimizer import OPTIMIZERS, Feasibility, Optimizer, make_optimizer, register
+from coordinator.hybrid import Hybrid
+from coordinator.spsa import SPSA
 
-__all__ = ["Optimizer", "Feasibility", "OPTIMIZERS", "register", "make_optimizer", "CoordinatorCore"]
+__all__ = ["CoordinatorCore", "CAO", "SPSA", "Hybrid", "Baseline"]

@@ -16,13 +16,12 @@ from __future__ import annotations
 import numpy as np
 
 from coordinator.cao import perturbations, step_size
-from coordinator.optimizer import Feasibility, register
-from swarm.scenario import Mission
+from swarm.domain.feasibility import Feasibility
+from swarm.domain.scenario import Mission
 
 __all__ = ["Baseline"]
 
 
-@register("baseline")
 class Baseline:
     name = "baseline"
 

@@ -12,9 +12,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from coordinator.optimizer import Feasibility, register
-from swarm.rng import stream
-from swarm.scenario import Mission, OptimizerSettings
+from swarm.domain.feasibility import Feasibility
+from swarm.domain.rng import stream
+from swarm.domain.scenario import Mission, OptimizerSettings
 
 __all__ = ["CAO", "Regressor", "step_size", "perturbations"]
 
@@ -77,7 +77,6 @@ def perturbations(mission: Mission, purpose: str, ids: tuple[str, ...], step: in
     return base[None, :, :] + step_size(mission.optimizer, step) * zeta
 
 
-@register("cao")
 class CAO:
     """The CAO controller for a fixed team (see module docstring)."""
 

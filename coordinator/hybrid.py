@@ -9,14 +9,13 @@ from __future__ import annotations
 import numpy as np
 
 from coordinator.cao import CAO
-from coordinator.optimizer import Feasibility, register
+from swarm.domain.feasibility import Feasibility
 from coordinator.spsa import SPSA
-from swarm.scenario import Mission
+from swarm.domain.scenario import Mission
 
 __all__ = ["Hybrid"]
 
 
-@register("hybrid")
 class Hybrid:
     name = "hybrid"
 

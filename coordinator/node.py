@@ -15,8 +15,8 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
 from coordinator.core import CoordinatorCore
-from swarm.clock import Clock, SystemClock
-from swarm.errors import ProtocolError, SwarmError
+from swarm.domain.clock import Clock, SystemClock
+from swarm.domain.errors import ProtocolError, SwarmError
 from transport import keys
 from transport.bus import Bus
 from transport.inbox import Drops, Inbox

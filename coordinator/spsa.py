@@ -18,16 +18,15 @@ from __future__ import annotations
 
 import numpy as np
 
-from coordinator.optimizer import Feasibility, register
-from swarm.rng import stream
-from swarm.scenario import Mission
+from swarm.domain.feasibility import Feasibility
+from swarm.domain.rng import stream
+from swarm.domain.scenario import Mission
 
 __all__ = ["SPSA"]
 
 _ALPHA, _GAMMA = 0.602, 0.101
 
 
-@register("spsa")
 class SPSA:
     name = "spsa"
 

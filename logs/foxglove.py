@@ -24,7 +24,7 @@ from mcap.writer import CompressionType, Writer
 
 from logs.reader import Recording
 from logs.replay import parse_run, scenario_of
-from swarm.scenario import Scenario
+from swarm.domain.scenario import Scenario
 
 __all__ = ["SCHEMAS", "scene_update", "coverage_value", "export_foxglove", "SCENE_TOPIC", "COVERAGE_TOPIC"]
 

@@ -15,7 +15,7 @@ from mcap.exceptions import McapError
 from mcap.records import Channel, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 
-from swarm.errors import LogError
+from swarm.domain.errors import LogError
 
 __all__ = ["Recorded", "Recording", "read_recording"]
 

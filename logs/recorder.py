@@ -24,8 +24,8 @@ from typing import IO, Any
 import msgpack
 from mcap.writer import CompressionType, Writer
 
-from swarm.clock import Clock, SystemClock
-from swarm.errors import ProtocolError
+from swarm.domain.clock import Clock, SystemClock
+from swarm.domain.errors import ProtocolError
 from transport import keys
 from transport.bus import Bus
 from transport.inbox import Inbox
@@ -210,7 +210,7 @@ def _install_sigterm() -> Any:
 
 
 def default_metadata(scenario_text: str, *, seed: int, command: list[str], extra: Mapping[str, str] | None = None) -> dict[str, dict[str, str]]:
-    from swarm import __version__
+    from swarm.domain import __version__
 
     return {
         "scenario": {"toml": scenario_text},

@@ -23,9 +23,9 @@ from matplotlib.axes import Axes  # noqa: E402
 
 from logs.reader import read_recording  # noqa: E402
 from logs.replay import parse_run, scenario_of  # noqa: E402
-from swarm.errors import LogError, SwarmError  # noqa: E402
-from swarm.geometry import as_polygon, visibility_polygon  # noqa: E402
-from swarm.scenario import Scenario, load_scenario  # noqa: E402
+from swarm.domain.errors import LogError, SwarmError  # noqa: E402
+from swarm.domain.geometry import as_polygon, visibility_polygon  # noqa: E402
+from swarm.domain.scenario import Scenario, load_scenario  # noqa: E402
 
 __all__ = ["RunData", "load_run", "figure", "animate"]
 

@@ -14,10 +14,10 @@ from typing import Protocol
 
 import numpy as np
 
-from coordinator.optimizer import Feasibility
+from swarm.domain.feasibility import Feasibility
 from robot_agent.core import RobotCore
-from swarm.clock import Clock, SystemClock
-from swarm.errors import ProtocolError
+from swarm.domain.clock import Clock, SystemClock
+from swarm.domain.errors import ProtocolError
 from transport import keys
 from transport.bus import Bus
 from transport.inbox import Drops, Inbox

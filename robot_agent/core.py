@@ -10,7 +10,7 @@ import numpy as np
 
 from robot_agent.motion import Motion
 from robot_agent.sensor import Sensor
-from swarm.clock import Clock, SystemClock
+from swarm.domain.clock import Clock, SystemClock
 from transport.messages import RobotState, Targets
 
 __all__ = ["RobotCore"]

@@ -13,9 +13,10 @@ import dataclasses
 
 import numpy as np
 
-from coordinator.optimizer import Feasibility, Optimizer, make_optimizer
-from swarm.geometry import coverage
-from swarm.scenario import Mission
+from swarm.domain.feasibility import Feasibility
+from swarm.domain.optimizer import Optimizer, make_optimizer
+from swarm.domain.geometry import coverage
+from swarm.domain.scenario import Mission
 from transport.messages import RobotState
 
 __all__ = ["LocalOptimizerPlanner"]

@@ -6,9 +6,9 @@ from typing import Protocol
 
 import numpy as np
 
-from swarm.geometry import World, visibility_polygon
-from swarm.rng import stream
-from swarm.scenario import SensorSettings
+from swarm.domain.geometry import World, visibility_polygon
+from swarm.domain.rng import stream
+from swarm.domain.scenario import SensorSettings
 
 __all__ = ["Sensor", "Reading", "SimSensor"]
 

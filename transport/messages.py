@@ -19,7 +19,7 @@ from typing import Any, ClassVar
 import msgpack
 import numpy as np
 
-from swarm.errors import ProtocolError
+from swarm.domain.errors import ProtocolError
 
 __all__ = [
     "SCHEMA_VERSION",

@@ -5,7 +5,7 @@ from __future__ import annotations
 import time
 from collections.abc import Sequence
 
-from swarm.errors import SwarmError
+from swarm.domain.errors import SwarmError
 from transport import keys
 from transport.bus import Bus
 from transport.inbox import Inbox

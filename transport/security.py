@@ -34,7 +34,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from swarm.errors import SwarmError
+from swarm.domain.errors import SwarmError
 from transport import keys
 
 __all__ = [

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import zenoh
 
-from swarm.errors import TransportError
+from swarm.domain.errors import TransportError
 from transport.bus import Callback, Closeable, LivenessCallback
 from transport.security import SecureConfig
 from transport.security import settings as secure_settings

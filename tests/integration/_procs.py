@@ -3,7 +3,7 @@
 import subprocess
 import time
 
-from swarm.testing import pid_alive
+from swarm.app.testing import pid_alive
 
 __all__ = ["pid_alive", "swarm_children_of", "wait_until"]
 

@@ -80,9 +80,9 @@ def test_robots_hold_when_the_coordinator_dies_and_a_resumed_one_continues_the_s
 
     import numpy as np
 
-    from swarm.launcher import free_port
-    from swarm.scenario import load_scenario
-    from swarm.sim import simulate
+    from swarm.app.launcher import free_port
+    from swarm.domain.scenario import load_scenario
+    from swarm.app.sim import simulate
     from transport import keys
     from transport.messages import Event, RobotState, Targets
     from transport.zenoh_bus import ZenohBus, ZenohOptions

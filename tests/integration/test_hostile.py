@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from logs.reader import read_recording
-from swarm.scenario import load_scenario
-from swarm.sim import simulate
+from swarm.domain.scenario import load_scenario
+from swarm.app.sim import simulate
 from transport import keys
 from transport.messages import RobotState, Targets
 from transport.presence import wait_for_roles

@@ -54,7 +54,7 @@ def test_check_verifies_a_fresh_run_and_catches_a_tampered_J(cli, convex150, tmp
 
 @pytest.mark.parametrize("rate", ["0", "20"])
 def test_publish_loses_nothing(cli, convex150, tmp_path, rate):
-    from swarm.launcher import free_port
+    from swarm.app.launcher import free_port
 
     _, out = convex150
     port = free_port()

@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 
-from swarm.scenario import load_scenario
-from swarm.sim import simulate
+from swarm.domain.scenario import load_scenario
+from swarm.app.sim import simulate
 from transport.messages import Event, RobotState, Targets, decode
 
 from _procs import pid_alive, wait_until

@@ -13,10 +13,10 @@ from pathlib import Path
 import pytest
 import zenoh
 
-from swarm.certs import generate
-from swarm.launcher import free_port
-from swarm.scenario import load_scenario
-from swarm.sim import simulate
+from swarm.app.certs import generate
+from swarm.app.launcher import free_port
+from swarm.domain.scenario import load_scenario
+from swarm.app.sim import simulate
 from transport import keys
 from transport.security import SecureConfig
 from transport.zenoh_bus import ZenohBus, ZenohOptions

@@ -1,6 +1,6 @@
 """Slow, independent references for the geometry tests.
 
-Nothing here uses ``swarm.geometry``: free space is rebuilt from the raw
+Nothing here uses ``swarm.domain.geometry``: free space is rebuilt from the raw
 boundary and obstacle vertices, and visibility is computed by set algebra in
 shapely (disk, free space, shadows) or by brute-force segment tests on a grid.
 """

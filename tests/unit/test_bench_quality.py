@@ -16,11 +16,12 @@ from bench import quality
 from bench.oracle import OracleResult, admissible, oracle, upper_bound
 from bench.quality import checkpoints, make_scenario, markdown, run, run_loop, spread, steps_to_fraction
 from coordinator.baseline import Baseline
-from coordinator.optimizer import Feasibility, make_optimizer
-from swarm.geometry import union_area, visibility_polygon
-from swarm.rng import stream
-from swarm.scenario import Scenario, load_scenario
-from swarm.sim import simulate
+from swarm.domain.feasibility import Feasibility
+from swarm.domain.optimizer import make_optimizer
+from swarm.domain.geometry import union_area, visibility_polygon
+from swarm.domain.rng import stream
+from swarm.domain.scenario import Scenario, load_scenario
+from swarm.app.sim import simulate
 
 # --- the oracle -------------------------------------------------------------------------
 

@@ -15,8 +15,8 @@ from bench import pieces, runtime
 from bench.pingpong import payload, percentile, summarize_us
 from bench.scenarios import scattered
 from coordinator.core import CoordinatorCore
-from swarm.scenario import load_scenario, parse_scenario
-from swarm.sim import make_robot, simulate
+from swarm.domain.scenario import load_scenario, parse_scenario
+from swarm.app.sim import make_robot, simulate
 from transport.messages import Event
 
 

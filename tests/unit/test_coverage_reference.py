@@ -1,7 +1,7 @@
 """``swarm coverage`` against an exact reference J, and the reference against a raster.
 
 J_ref = area(union of reference visibility sets) / area(free space), both built
-by ``reference`` from the raw scenario polygons without ``swarm.geometry``. The
+by ``reference`` from the raw scenario polygons without ``swarm.domain.geometry``. The
 reference is itself checked against a grid of points with exact segment tests,
 so it is not trusted blindly.
 """
@@ -19,8 +19,8 @@ import shapely
 from shapely.geometry import Point, Polygon
 
 from reference import covered_fraction_raster, free_space, visibility_reference
-from swarm import cli
-from swarm.scenario import Scenario, load_scenario
+from swarm.app import cli
+from swarm.domain.scenario import Scenario, load_scenario
 
 J_TOL = 1e-4
 RASTER_TOL = 5e-3

@@ -10,7 +10,7 @@ import msgpack
 import numpy as np
 import pytest
 
-from swarm.errors import ProtocolError, SwarmError
+from swarm.domain.errors import ProtocolError, SwarmError
 from transport.messages import (
     EVENT_KINDS,
     MAX_MESSAGE_BYTES,

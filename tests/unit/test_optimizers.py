@@ -13,10 +13,12 @@ import pytest
 
 from coordinator.cao import CAO, Regressor
 from coordinator.core import CoordinatorCore
-from coordinator.optimizer import Feasibility
-from swarm.rng import PURPOSES, stream
-from swarm.scenario import ALGORITHMS, Scenario, load_scenario
-from swarm.sim import SimResult, simulate
+from swarm.domain.feasibility import Feasibility
+from swarm.domain.rng import PURPOSES, stream
+from swarm.domain.scenario import Scenario, load_scenario
+
+ALGORITHMS = ("cao", "spsa", "hybrid", "baseline")  # the built-ins
+from swarm.app.sim import SimResult, simulate
 from transport.messages import RobotState
 
 NOISE = {"noiseless": (0.0, 0.0), "noisy": (0.05, 0.05)}  # (pose_noise, range_noise), metres

@@ -9,10 +9,10 @@ from coordinator.core import CoordinatorCore
 from coordinator.node import CoordinatorNode
 from robot_agent.agent import RobotAgent
 from robot_agent.local import LocalOptimizerPlanner
-from swarm.clock import FakeClock
-from swarm.errors import SwarmError
-from swarm.scenario import load_scenario
-from swarm.sim import make_robot, simulate
+from swarm.domain.clock import FakeClock
+from swarm.domain.errors import SwarmError
+from swarm.domain.scenario import load_scenario
+from swarm.app.sim import make_robot, simulate
 from transport import keys
 from transport.bus import MemoryBus, key_matches
 from transport.messages import Event, RobotState, Targets

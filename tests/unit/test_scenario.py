@@ -19,9 +19,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from swarm import cli
-from swarm.errors import ScenarioError
-from swarm.scenario import (
+from swarm.app import cli
+from swarm.domain.errors import ScenarioError
+from swarm.domain.scenario import (
     OptimizerSettings,
     RobotSpec,
     SensorSettings,
@@ -295,7 +295,7 @@ BAD = [
         + ROBOT,
         ("environment.obstacles", "2 disconnected regions", "4.00"),
     ),
-    Bad("unknown_algorithm", VALID + '[optimizer]\nalgorithm = "pso"\n', ("optimizer.algorithm", "'pso'", "cao, spsa, hybrid")),
+    Bad("unknown_algorithm", VALID + '[optimizer]\nalgorithm = "pso"\n', ("optimizer.algorithm", "'pso'", "installed: baseline, cao, hybrid, spsa")),
     Bad("invalid_toml", "seed = = 3\n" + VALID, ("not valid toml", "line 1")),
     Bad("missing_environment", "seed = 3\n" + ROBOT, ("environment", "missing")),
     Bad("missing_boundary", "[environment]\nobstacles = []\n" + ROBOT, ("environment.boundary", "missing")),

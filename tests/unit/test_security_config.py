@@ -11,9 +11,9 @@ from cryptography import x509
 from cryptography.hazmat.primitives import serialization
 from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 
-from swarm import cli
-from swarm.certs import CertError, generate, parse_ids
-from swarm.errors import SwarmError, TransportError
+from swarm.app import cli
+from swarm.app.certs import CertError, generate, parse_ids
+from swarm.domain.errors import SwarmError, TransportError
 from transport import keys
 from transport.security import ROLES, SecureConfig, SecurityError, access_control, robot_identities, settings
 from transport.zenoh_bus import ZenohOptions

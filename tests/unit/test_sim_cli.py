@@ -1,4 +1,4 @@
-"""``swarm sim`` and ``swarm coverage`` through ``swarm.cli.main`` (in process)."""
+"""``swarm sim`` and ``swarm coverage`` through ``swarm.app.cli.main`` (in process)."""
 
 from __future__ import annotations
 
@@ -8,9 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from swarm import cli
-from swarm.scenario import load_scenario
-from swarm.sim import simulate
+from swarm.app import cli
+from swarm.domain.scenario import load_scenario
+from swarm.app.sim import simulate
 
 SUMMARY_KEYS = {
     "scenario",

@@ -2,7 +2,7 @@
 
 The reference (``reference.visibility_reference``) is disk ∩ free space minus
 the shadow cast behind every edge, all in shapely; it never calls
-``swarm.geometry``. The sweep draws arcs with chords at most ``ARC_STEP``
+``swarm.domain.geometry``. The sweep draws arcs with chords at most ``ARC_STEP``
 apart (relative area error about 5e-5), so agreement is asserted to 1e-4 of
 the visible area. Several cases also have a closed-form area, which checks the
 reference itself.
@@ -20,8 +20,8 @@ import shapely
 from shapely.geometry import Polygon
 
 from reference import free_space, visibility_reference
-from swarm.geometry import World, visibility_polygon
-from swarm.scenario import builtin_names, load_scenario
+from swarm.domain.geometry import World, visibility_polygon
+from swarm.domain.scenario import builtin_names, load_scenario
 
 REL_TOL = 1e-4
 

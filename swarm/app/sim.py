@@ -21,9 +21,9 @@ from coordinator.core import CoordinatorCore
 from robot_agent.core import RobotCore
 from robot_agent.motion import SimMotion
 from robot_agent.sensor import SimSensor
-from swarm.clock import Clock, SystemClock
-from swarm.geometry import World, coverage, visibility_polygon
-from swarm.scenario import Scenario
+from swarm.domain.clock import Clock, SystemClock
+from swarm.domain.geometry import World, coverage, visibility_polygon
+from swarm.domain.scenario import Scenario
 from transport.messages import RobotState, Targets
 
 __all__ = ["SimResult", "simulate", "true_coverage", "make_robot", "run_summary"]

@@ -1,25 +1,20 @@
-"""The optimizer plug-in seam: a Protocol, a feasibility oracle and a registry.
+"""The feasibility rule every controller obeys, judged only from what the robots sensed.
 
-An optimizer is pure and deterministic: it is told what was measured
-(``observe``) and asked where to go next (``propose``), with every random draw
-taken from :func:`swarm.rng.stream`. It never touches I/O, so the same object
-runs inside the coordinator, inside a robot agent (the distributed variant),
-in the single-process simulator, and in ``swarm replay --check``.
+It lives in the ground floor because two roles apply it: the coordinator (to
+drop unsafe candidates) and each robot (to refuse an unsafe target).
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
-from typing import Protocol, runtime_checkable
-
+from collections.abc import Sequence
 import numpy as np
 import shapely
 from shapely.geometry import Polygon
 
-from swarm.geometry import as_polygon
-from swarm.scenario import Mission
+from swarm.domain.geometry import as_polygon
+from swarm.domain.scenario import Mission
 
-__all__ = ["Optimizer", "Feasibility", "register", "make_optimizer", "OPTIMIZERS"]
+__all__ = ["Feasibility"]
 
 
 class Feasibility:
@@ -69,46 +64,3 @@ class Feasibility:
             iu = np.triu_indices(m, k=1)
             ok &= np.all(d2[:, iu[0], iu[1]] >= self.separation**2, axis=1)
         return ok
-
-
-@runtime_checkable
-class Optimizer(Protocol):
-    """A coverage controller.
-
-    positions: (M, 2) metres, in the team order given by the Mission.
-    """
-
-    name: str
-
-    def observe(self, step: int, positions: np.ndarray, J: float) -> None:
-        """Record the coverage J measured at ``positions`` at ``step``."""
-
-    def propose(self, step: int, positions: np.ndarray, feasible: Feasibility) -> np.ndarray:
-        """The (M, 2) positions to move to after ``step``."""
-        ...
-
-
-OPTIMIZERS: dict[str, Callable[[Mission], Optimizer]] = {}
-
-
-def register(name: str) -> Callable[[Callable[[Mission], Optimizer]], Callable[[Mission], Optimizer]]:
-    """Class decorator adding an optimizer factory to the registry under ``name``."""
-
-    def deco(factory: Callable[[Mission], Optimizer]) -> Callable[[Mission], Optimizer]:
-        OPTIMIZERS[name] = factory
-        return factory
-
-    return deco
-
-
-def make_optimizer(mission: Mission, name: str | None = None) -> Optimizer:
-    """The optimizer called ``name`` (default: the mission's algorithm)."""
-    import coordinator.baseline  # noqa: F401
-    import coordinator.cao  # noqa: F401  (registration side effects)
-    import coordinator.hybrid  # noqa: F401
-    import coordinator.spsa  # noqa: F401
-
-    key = name or mission.optimizer.algorithm
-    if key not in OPTIMIZERS:
-        raise KeyError(f"unknown optimizer {key!r}; known: {', '.join(sorted(OPTIMIZERS))}")
-    return OPTIMIZERS[key](mission)

@@ -3,7 +3,7 @@
 ``launch_swarm`` starts a real swarm (recorder, coordinator, one process per
 robot) over Zenoh on a free loopback port and always reaps it::
 
-    from swarm.testing import launch_swarm
+    from swarm.app.testing import launch_swarm
 
     with launch_swarm("convex", tmp_path, iterations=50) as swarm:
         summary = swarm.wait()          # runs to the end, writes summary.json
@@ -27,8 +27,8 @@ from typing import Any
 import pytest
 
 from logs.reader import Recording, read_recording
-from swarm.launcher import Launcher
-from swarm.scenario import load_scenario
+from swarm.app.launcher import Launcher
+from swarm.domain.scenario import load_scenario
 from transport.messages import Event, RobotState
 
 __all__ = ["SwarmHandle", "launch_swarm", "swarm_run", "pid_alive"]

@@ -9,51 +9,17 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import time
 from collections.abc import Sequence
 from pathlib import Path
-from typing import TextIO
 
 import numpy as np
 
-from swarm.errors import ScenarioError, SwarmError
-from swarm.scenario import ALGORITHMS, Scenario, builtin_names, load_scenario
+from swarm.app.common import DEFAULT_SCENARIO, Progress, default_out_dir
+from swarm.domain.errors import ScenarioError, SwarmError
+from swarm.domain.plugins import optimizer_names
+from swarm.domain.scenario import Scenario, builtin_names, load_scenario
 
 __all__ = ["main", "sim_main", "coverage_main", "certs_main", "parse_positions", "Progress"]
-
-DEFAULT_SCENARIO = "obstacles5"
-
-
-class Progress:
-    """Iteration / J progress on stderr: one rewritten line on a terminal; otherwise a line
-    at the first step, every 10% and at least every 5 s."""
-
-    def __init__(self, label: str, *, stream: TextIO | None = None, enabled: bool = True) -> None:
-        self.label = label
-        self.stream: TextIO = stream or sys.stderr
-        self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
-        self.enabled = enabled
-        self.t0 = time.perf_counter()
-        self._last = -1.0
-
-    def __call__(self, k: int, total: int, J: float, extra: str = "") -> None:
-        if not self.enabled:
-            return
-        done = k + 1 == total
-        now = time.perf_counter()
-        if self.tty:
-            if now - self._last < 0.1 and not done:
-                return
-            self._last = now
-            end = "\n" if done else ""
-            print(f"\r{self.label}: step {k + 1}/{total}  J={J:.4f}{extra}  {now - self.t0:.1f}s   ", end=end, file=self.stream, flush=True)
-        elif done or k == 0 or (k + 1) % max(1, total // 10) == 0 or now - self._last >= 5.0:
-            self._last = now
-            print(f"{self.label}: step {k + 1}/{total}  J={J:.4f}{extra}  {now - self.t0:.1f}s", file=self.stream, flush=True)
-
-
-def default_out_dir(scenario: Scenario) -> Path:
-    return Path("runs") / f"{scenario.name}-{time.strftime('%Y%m%d-%H%M%S')}"
 
 
 def _scenario_with_overrides(ref: str, algorithm: str | None, iterations: int | None, seed: int | None) -> Scenario:
@@ -70,7 +36,7 @@ def sim_main(
     quiet: bool = False,
 ) -> dict[str, object]:
     """``swarm sim``: run the loop in one process and write ``out/summary.json``."""
-    from swarm.sim import simulate
+    from swarm.app.sim import simulate
 
     sc = _scenario_with_overrides(scenario, algorithm, iterations, seed)
     out = out or default_out_dir(sc)
@@ -104,7 +70,7 @@ def parse_positions(text: str, m: int) -> np.ndarray:
 
 def coverage_main(scenario: str, *, positions: str | None = None) -> dict[str, float]:
     """``swarm coverage``: noiseless J of a configuration (default: the starts)."""
-    from swarm.sim import true_coverage
+    from swarm.app.sim import true_coverage
 
     sc = load_scenario(scenario)
     world = sc.world()
@@ -114,7 +80,7 @@ def coverage_main(scenario: str, *, positions: str | None = None) -> dict[str, f
 
 def certs_main(cert_dir: Path, *, robots: str, hosts: Sequence[str] = (), days: int = 365, force: bool = False) -> list[Path]:
     """``swarm certs``: a CA (reused if DIR has one) and a certificate and key per role and robot."""
-    from swarm.certs import generate, parse_ids
+    from swarm.app.certs import generate, parse_ids
 
     issued = generate(cert_dir, parse_ids(robots), hosts=hosts, days=days, force=force)
     print(f"{'wrote' if issued.ca_created else 'reused'} CA {issued.ca} (keep {cert_dir / 'ca.key'} off the robots)")
@@ -146,7 +112,7 @@ def scenarios_main() -> list[dict[str, object]]:
 
 def _add_run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("scenario", nargs="?", default=DEFAULT_SCENARIO, help=f"built-in name or TOML path (default: {DEFAULT_SCENARIO})")
-    p.add_argument("--algorithm", choices=ALGORITHMS, help="override [optimizer].algorithm")
+    p.add_argument("--algorithm", choices=optimizer_names(), help="override [optimizer].algorithm")
     p.add_argument("--iterations", type=int, help="override [optimizer].iterations")
     p.add_argument("--seed", type=int, help="override the scenario seed")
     p.add_argument("--out", type=Path, help="output directory (default: runs/<scenario>-<time>)")
@@ -174,7 +140,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--days", type=int, default=365, help="validity in days (default: 365)")
     p.add_argument("--force", action="store_true", help="reissue certificates that already exist")
 
-    from swarm import launcher_cli, log_cli
+    from swarm.app import launcher_cli, log_cli
 
     launcher_cli.add_parsers(sub)
     log_cli.add_parsers(sub)
@@ -200,7 +166,7 @@ def _dispatch(args: argparse.Namespace) -> int:
     if args.command == "certs":
         certs_main(args.dir, robots=args.robots, hosts=args.host, days=args.days, force=args.force)
         return 0
-    from swarm import launcher_cli, log_cli
+    from swarm.app import launcher_cli, log_cli
 
     if args.command in ("replay", "report"):
         return log_cli.dispatch(args)

@@ -9,6 +9,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+from swarm.app.common import add_transport_arguments, transport_options
+
 __all__ = ["add_parsers", "dispatch", "replay_main", "report_main"]
 
 
@@ -40,7 +42,9 @@ def replay_main(
         print(f"wrote {n} Foxglove messages (/scene, /coverage) to {export_foxglove}")
         return 0
     if check:
-        result = replay.check(rec)
+        from swarm.app.verify import check as verify
+
+        result = verify(rec)
         if result.ok:
             print(f"verified {result.verified} steps")
             return 0
@@ -102,8 +106,6 @@ def report_main(log: Path, *, out: Path, animate: Path | None = None) -> list[Pa
 
 
 def add_parsers(sub: Any) -> None:
-    from swarm.launcher_cli import add_transport_arguments
-
     p = sub.add_parser("replay", help="summarise, verify (--check) or re-publish (--publish) a recording")
     p.add_argument("log", type=Path, help="run.mcap")
     p.add_argument("--check", action="store_true", help="re-derive every recorded target from the recorded inputs")
@@ -126,10 +128,8 @@ def add_parsers(sub: Any) -> None:
 
 def dispatch(args: argparse.Namespace) -> int:
     if args.command == "replay":
-        from swarm.launcher_cli import transport_options
-
         if args.rate < 0:
-            from swarm.errors import SwarmError
+            from swarm.domain.errors import SwarmError
 
             raise SwarmError(f"--rate must be >= 0, got {args.rate}")
         return replay_main(

@@ -26,7 +26,8 @@ import shapely
 from shapely.geometry import Point, Polygon
 from shapely.validation import explain_validity
 
-from swarm.errors import ScenarioError
+from swarm.domain.errors import ScenarioError
+from swarm.domain.plugins import optimizer_names
 
 __all__ = [
     "RobotSpec",
@@ -37,11 +38,7 @@ __all__ = [
     "load_scenario",
     "parse_scenario",
     "builtin_names",
-    "ALGORITHMS",
 ]
-
-ALGORITHMS = ("cao", "spsa", "hybrid", "baseline")
-
 
 @dataclass(frozen=True, slots=True)
 class RobotSpec:
@@ -120,7 +117,7 @@ class Scenario:
         return tuple(r.id for r in self.robots)
 
     def world(self) -> Any:
-        from swarm.geometry import World
+        from swarm.domain.geometry import World
 
         return World(self.boundary, self.obstacles)
 
@@ -157,7 +154,7 @@ class Scenario:
 
 def builtin_names() -> list[str]:
     """Names of the scenarios shipped with the package."""
-    files = resources.files("swarm.scenarios")
+    files = resources.files("swarm.domain.scenarios")
     return sorted(p.name[: -len(".toml")] for p in files.iterdir() if p.name.endswith(".toml"))
 
 
@@ -165,7 +162,7 @@ def load_scenario(ref: str | Path) -> Scenario:
     """A scenario from a TOML path or a built-in name."""
     path = Path(ref)
     if path.suffix != ".toml" and not path.exists() and str(ref) in builtin_names():
-        text = (resources.files("swarm.scenarios") / f"{ref}.toml").read_text()
+        text = (resources.files("swarm.domain.scenarios") / f"{ref}.toml").read_text()
         return parse_scenario(text, source=f"builtin:{ref}", default_name=str(ref))
     if not path.exists():
         known = ", ".join(builtin_names())
@@ -265,8 +262,9 @@ def _polygon(v: object, where: str, out: _Problems) -> np.ndarray | None:
 def _check_optimizer(o: OptimizerSettings, where: str) -> list[str]:
     out = _Problems()
     w = "optimizer." if where != "command line" else "--"
-    if o.algorithm not in ALGORITHMS:
-        out.add(f"{w}algorithm", f"unknown algorithm {o.algorithm!r} (choose from {', '.join(ALGORITHMS)})")
+    known = optimizer_names()
+    if o.algorithm not in known:
+        out.add(f"{w}algorithm", f"unknown algorithm {o.algorithm!r} (installed: {', '.join(known)})")
     if o.iterations < 1:
         out.add(f"{w}iterations", f"must be at least 1, got {o.iterations}")
     if o.L < 3 or o.L % 2 == 0:

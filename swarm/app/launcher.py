@@ -26,8 +26,8 @@ from typing import IO, Any
 
 import numpy as np
 
-from swarm.errors import SwarmError
-from swarm.scenario import Scenario
+from swarm.domain.errors import SwarmError
+from swarm.domain.scenario import Scenario
 from transport import keys
 from transport.inbox import Inbox
 from transport.messages import Event, ProtocolError, RobotState, Targets, decode
@@ -224,14 +224,14 @@ class Launcher:
         self.bus.watch_tokens(keys.alive_all(self.run_id), lambda k, up: self.inbox.put("alive", (k, up)))
         m = len(self.scenario.robots)
         common = self._common()
-        self._spawn("recorder", "recorder", ["logs", "record", *common, "--out", str(self.mcap_path), "--until-done", str(m)])
+        self._spawn("recorder", "recorder", ["swarm", "record", *common, "--out", str(self.mcap_path), "--until-done", str(m)])
         self._wait_event(lambda ev: ev.kind == "ready" and ev.source == "recorder", "the recorder to start")
         timeouts = ["--startup-timeout", str(self.startup_timeout)]
         self._spawn(
-            "coordinator", "coordinator", ["coordinator", *common, "--wait-for", "recorder", "--step-timeout", str(self.step_timeout), *timeouts]
+            "coordinator", "coordinator", ["swarm", "coordinator", *common, "--wait-for", "recorder", "--step-timeout", str(self.step_timeout), *timeouts]
         )
         for r in self.scenario.robots:
-            self._spawn("robot", r.id, ["robot_agent", *common, "--id", r.id, "--wait-for", "coordinator,recorder", *timeouts])
+            self._spawn("robot", r.id, ["swarm", "robot", *common, "--id", r.id, "--wait-for", "coordinator,recorder", *timeouts])
         self._wait_event(lambda ev: ev.kind == "ready" and ev.source == "coordinator", f"the coordinator and {m} robots to be ready")
 
     def _on_event(self, key: str, payload: bytes) -> None:
@@ -271,7 +271,7 @@ class Launcher:
         extra = ["--join"] if join else []
         n = sum(1 for c in self.children if c.role == "robot" and c.id == robot_id)
         return self._spawn(
-            "robot", robot_id, ["robot_agent", *self._common(), "--id", robot_id, "--wait-for", "coordinator,recorder", *extra], suffix=f".{n}" if n else ""
+            "robot", robot_id, ["swarm", "robot", *self._common(), "--id", robot_id, "--wait-for", "coordinator,recorder", *extra], suffix=f".{n}" if n else ""
         )
 
     def _handle(self, item: tuple[str, Any]) -> Event | None:
@@ -402,7 +402,7 @@ def summary_from_recording(path: Path, scenario: Scenario) -> dict[str, Any]:
     without pose noise); ``J_true`` is the noiseless J at those positions.
     """
     from logs.reader import read_recording
-    from swarm.sim import run_summary, true_coverage
+    from swarm.app.sim import run_summary, true_coverage
 
     rec = read_recording(path)
     ids = [r.id for r in scenario.robots]

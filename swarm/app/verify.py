@@ -1,0 +1,103 @@
+"""Verification of a recording: re-derive every recorded decision from the recorded inputs.
+
+``check`` rebuilds the optimizer from the scenario and seed stored in the file,
+feeds it the recorded states and J step by step, and compares what it proposes
+with the recorded targets, bit for bit. ``rebuild`` does the same to resume a
+run whose coordinator died. It joins two roles (the recording and the
+coordinator's step logic), so it lives in the face.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from coordinator.core import CoordinatorCore
+from logs.reader import Recording
+from logs.replay import parse_run, scenario_of
+from swarm.domain.errors import LogError
+from swarm.domain.feasibility import Feasibility
+from swarm.domain.geometry import coverage
+from transport.messages import RobotState
+
+__all__ = ["CheckResult", "check", "rebuild"]
+
+
+@dataclass
+class CheckResult:
+    verified: int
+    mismatch: str | None = None  # the first difference, in words
+
+    @property
+    def ok(self) -> bool:
+        return self.mismatch is None
+
+
+def _replay_into(rec: Recording) -> tuple[CoordinatorCore, CheckResult]:
+    """Feed a recording's steps to a fresh coordinator core; stop at the first difference.
+
+    Returns the core (its optimizer now in the state it was in after the last
+    verified step) and what was verified. For every step: the team is the
+    recorded one, the recorded J must be the coverage of the recorded polygons,
+    and the optimizer must propose exactly the recorded targets.
+    """
+    sc = scenario_of(rec)
+    log = parse_run(rec)
+    if not log.targets:
+        raise LogError(f"{rec.path}: no targets recorded, nothing to verify")
+    core = CoordinatorCore(sc.mission())
+    for n, k in enumerate(log.steps):
+        if k != n:
+            return core, CheckResult(n, f"step {n}: no targets recorded (next recorded step is {k})")
+        t = log.targets[k]
+        states = log.states.get(k, {})
+        missing = [rid for rid in t.robot_ids if rid not in states]
+        if missing:
+            return core, CheckResult(n, f"step {k}: no state recorded for robot {missing[0]}")
+        try:
+            core.set_team(t.robot_ids)
+        except ValueError as exc:
+            return core, CheckResult(n, f"step {k}: {exc}")
+        ordered = [states[rid] for rid in t.robot_ids]
+        polygons = [s.polygon for s in ordered]
+        J_poly = coverage(polygons, core.mission.free_area)
+        if J_poly != t.J:
+            return core, CheckResult(n, f"step {k}: recorded J {t.J!r} is not the coverage of the recorded polygons ({J_poly!r})")
+        x = np.array([s.pose for s in ordered], dtype=float)
+        core.optimizer.observe(k, x, t.J)
+        proposed = core.optimizer.propose(k, x, Feasibility.for_mission(polygons, core.mission))
+        core.J.append(t.J)
+        for i, rid in enumerate(t.robot_ids):
+            if not np.array_equal(proposed[i], t.targets[i]):
+                return core, CheckResult(
+                    n, f"step {k}, robot {rid}: recorded target {t.targets[i].tolist()} but the optimizer proposes {proposed[i].tolist()}"
+                )
+    return core, CheckResult(len(log.steps))
+
+
+def check(rec: Recording) -> CheckResult:
+    """Re-derive every recorded decision from the recorded inputs; stop at the first difference."""
+    return _replay_into(rec)[1]
+
+
+def rebuild(rec: Recording) -> tuple[CoordinatorCore, int, dict[str, RobotState], bytes]:
+    """A coordinator core in the state the recorded coordinator left it, the next step, and its states.
+
+    For ``swarm coordinator --resume``: the optimizer is rebuilt by replaying
+    every recorded step (and checking it), so the resumed run continues the
+    same J sequence. The states already recorded for the next step are
+    returned too: a coordinator killed while its last targets were on the wire
+    may have reached the robots but not the recorder, and those robots have
+    moved on; deciding that step again from the recorded states gives the same
+    targets. Last, the recorded bytes of the newest targets, for robots that
+    missed them. Raises LogError if the recording does not verify.
+    """
+    core, result = _replay_into(rec)
+    if not result.ok:
+        raise LogError(f"{rec.path}: cannot resume from a recording that does not verify: {result.mismatch}")
+    log = parse_run(rec)
+    if log.targets[result.verified - 1].final:
+        raise LogError(f"{rec.path}: the recorded run already finished (step {result.verified - 1} was final)")
+    last = log.targets[result.verified - 1]
+    return core, result.verified, dict(log.states.get(result.verified, {})), last.to_msgpack()
