@@ -18,6 +18,11 @@ Purposes used by the project (documented here so none collide):
 ``"spsa"``         SPSA Bernoulli perturbations, per robot per step
 ``"pose_noise"``   noise on the position a robot reports, per robot per step
 ``"range_noise"``  noise on the visibility boundary, per robot per step
+``"baseline"``     the naive baseline's perturbations, per robot per step
+
+A third-party optimizer (a plug-in, see :mod:`swarm.domain.plugins`) names its
+own purposes ``"<its package>:<what>"``, e.g. ``"swarm_hillclimb:moves"``, so
+it can never draw from one of the project's streams.
 """
 
 from __future__ import annotations
@@ -36,10 +41,15 @@ def _word(text: str) -> int:
     return int.from_bytes(hashlib.blake2b(text.encode(), digest_size=8).digest(), "little")
 
 
+def _plugin_purpose(purpose: str) -> bool:
+    package, sep, what = purpose.partition(":")
+    return bool(sep) and package.isidentifier() and bool(what)
+
+
 def stream(seed: int, purpose: str, *, robot: str | None = None, step: int | None = None) -> np.random.Generator:
     """The generator for one (seed, purpose, robot, step) combination."""
-    if purpose not in PURPOSES:
-        raise ValueError(f"unknown random stream purpose {purpose!r}; known: {', '.join(PURPOSES)}")
+    if purpose not in PURPOSES and not _plugin_purpose(purpose):
+        raise ValueError(f"unknown random stream purpose {purpose!r}; known: {', '.join(PURPOSES)}, or '<package>:<what>' for a plug-in")
     entropy = [
         seed & 0xFFFFFFFFFFFFFFFF,
         _word(purpose),

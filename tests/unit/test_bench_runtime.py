@@ -11,7 +11,7 @@ import pytest
 from mcap.writer import Writer
 from shapely.geometry import Point
 
-from bench import pieces, runtime
+from bench import breakdown, pieces, procwatch, runtime, runtime_report
 from bench.pingpong import payload, percentile, summarize_us
 from bench.scenarios import scattered
 from coordinator.core import CoordinatorCore
@@ -72,10 +72,10 @@ def test_scattered_scenarios_load_with_connected_free_space(m):
 
 @pytest.mark.skipif(not os.path.exists("/proc/self/status"), reason="needs /proc")
 def test_read_proc_sees_this_process_and_not_a_missing_one():
-    r = runtime.read_proc(os.getpid())
+    r = procwatch.read_proc(os.getpid())
     assert r is not None and r["VmHWM"] >= r["VmRSS"] > 0
     assert r["utime_s"] >= 0 and r["stime_s"] >= 0
-    assert runtime.read_proc(2**22 + 12345) is None  # beyond pid_max
+    assert procwatch.read_proc(2**22 + 12345) is None  # beyond pid_max
 
 
 def test_read_proc_parses_status_stat_and_smaps_rollup(tmp_path):
@@ -85,17 +85,17 @@ def test_read_proc_parses_status_stat_and_smaps_rollup(tmp_path):
     # A command name with spaces and parentheses: fields are counted after the last ')'.
     (d / "stat").write_text("42 (py (x) y) S " + " ".join(["0"] * 10) + " 250 150 0 0\n")
     (d / "smaps_rollup").write_text("Rss: 1024 kB\nPss: 600 kB\nPss_Shmem: 100 kB\n")
-    r = runtime.read_proc(42, root=tmp_path, rollup=True)
+    r = procwatch.read_proc(42, root=tmp_path, rollup=True)
     tick = os.sysconf("SC_CLK_TCK")
     assert r == {"VmHWM": 2048, "VmRSS": 1024, "Threads": 7, "Pss": 600, "Pss_Shmem": 100, "utime_s": 250 / tick, "stime_s": 150 / tick}
-    assert runtime.read_proc(42, root=tmp_path)["utime_s"] == 250 / tick
-    assert runtime.read_proc(43, root=tmp_path) is None
+    assert procwatch.read_proc(42, root=tmp_path)["utime_s"] == 250 / tick
+    assert procwatch.read_proc(43, root=tmp_path) is None
 
 
 def test_machine_busy_counts_everything_but_idle_and_iowait(tmp_path):
     (tmp_path / "stat").write_text("cpu  100 10 50 1000 40 5 5 0 0 0\ncpu0 1 2 3\n")
-    assert runtime.machine_busy_s(tmp_path) == 170 / os.sysconf("SC_CLK_TCK")
-    assert runtime.machine_busy_s(tmp_path / "missing") is None
+    assert procwatch.machine_busy_s(tmp_path) == 170 / os.sysconf("SC_CLK_TCK")
+    assert procwatch.machine_busy_s(tmp_path / "missing") is None
 
 
 class _Proc:
@@ -115,7 +115,7 @@ class _Launcher:
 
 @pytest.mark.skipif(not os.path.exists("/proc/self/status"), reason="needs /proc")
 def test_proc_watch_reports_memory_per_role_and_cpu_between_marks():
-    watch = runtime.ProcWatch(_Launcher([_Child("robot", "r1", os.getpid()), _Child("coordinator", "coordinator", os.getppid())]))
+    watch = procwatch.ProcWatch(_Launcher([_Child("robot", "r1", os.getpid()), _Child("coordinator", "coordinator", os.getppid())]))
     watch.mark("a")
     sum(i * i for i in range(300_000))  # burn a little CPU
     watch.mark("b")
@@ -176,7 +176,7 @@ def _record(path, sc, *, t0=1_000_000_000_000, lose=(), drop=()):
 def test_breakdown_replays_the_recorded_run_and_splits_the_step(tmp_path):
     sc = load_scenario("convex").replace(iterations=6, seed=2)
     _record(tmp_path / "run.mcap", sc)
-    b = runtime.breakdown(tmp_path / "run.mcap", sc, cores=2)
+    b = breakdown.breakdown(tmp_path / "run.mcap", sc, cores=2)
     assert b["steps"] == 6
     assert b["replay_verified"]  # the rebuilt optimizer proposed the recorded targets bit for bit
     assert b["wall_ms_median"] == pytest.approx(5.0)  # 4 states + targets, 1 ms apart on the fake clock
@@ -190,27 +190,27 @@ def test_breakdown_replays_the_recorded_run_and_splits_the_step(tmp_path):
 def test_breakdown_of_a_recording_that_missed_a_state_replays_up_to_it(tmp_path):
     sc = load_scenario("convex").replace(iterations=6, seed=2)
     _record(tmp_path / "run.mcap", sc, drop={(3, "r2")})
-    b = runtime.breakdown(tmp_path / "run.mcap", sc)
+    b = breakdown.breakdown(tmp_path / "run.mcap", sc)
     assert b["steps"] == 6 and b["missing_states"] == 1 and b["expected_states"] == 24
     assert b["missing_examples"] == ["r2 at step 3"]
     assert b["optimizer_replayed_steps"] == 3 and b["replay_verified"]  # steps 0-2: the optimizer needs every step
     assert all(v > 0 for v in b["coordinator_ms"].values())
-    assert runtime._replay_cell(b) == "yes, first 3 of 6 steps"
+    assert runtime_report._replay_cell(b) == "yes, first 3 of 6 steps"
 
 
 def test_breakdown_notices_a_recording_the_optimizer_does_not_reproduce(tmp_path):
     sc = load_scenario("convex").replace(iterations=4, seed=2)
     _record(tmp_path / "run.mcap", sc)
-    assert not runtime.breakdown(tmp_path / "run.mcap", sc.replace(seed=3))["replay_verified"]
+    assert not breakdown.breakdown(tmp_path / "run.mcap", sc.replace(seed=3))["replay_verified"]
 
 
 def test_timeline_and_diagnosis_from_the_recording(tmp_path):
     sc = load_scenario("convex").replace(iterations=2)
     t0 = _record(tmp_path / "run.mcap", sc, lose=("r3",))
-    tl = runtime.timeline(tmp_path / "run.mcap", t0 - 1_000_000_000)  # launched 1 s before the recorder's ready
+    tl = breakdown.timeline(tmp_path / "run.mcap", t0 - 1_000_000_000)  # launched 1 s before the recorder's ready
     assert tl["recorder_ready_s"] == 1.0
     assert tl["coordinator_token_s"] < tl["first_robot_token_s"] <= tl["last_robot_token_s"] <= tl["first_targets_s"]
-    d = runtime.diagnose(tmp_path / "run.mcap", sc)
+    d = breakdown.diagnose(tmp_path / "run.mcap", sc)
     assert d["steps_decided"] == 2 and d["coordinator_ready"]
     assert d["robots_never_alive"] == [] and d["robots_never_ready"] == []
     assert d["token_losses_before_stop"] == 1 and d["tokens_lost"] == ["robot/r3"]
@@ -270,11 +270,11 @@ def _results():
 
 def test_markdown_is_generated_from_the_json_dict():
     results = _results()
-    md = runtime.markdown(results)
+    md = runtime_report.markdown(results)
     first = md.splitlines()[0]
     assert "`python -m bench runtime`" in first
     assert f"os.cpu_count() = {os.cpu_count()}" in first and platform.platform() in first
-    assert md == runtime.markdown(json.loads(json.dumps(results)))  # only what the JSON holds
+    assert md == runtime_report.markdown(json.loads(json.dumps(results)))  # only what the JSON holds
     assert "| convex | 4 | 4.00 | 3.90 | 6.22 | 11.00 | 10.00 | 2.56 | 1.1 | yes |" in md
     assert "| convex | 4 | 10.00 (11.00, 30.0) | 5.02 | 4.98 | 100 | 700 (9000) |" in md  # rest / floor = 4.98 ms / 50 us
     assert "| 64 | 66 | FAILED |" in md
