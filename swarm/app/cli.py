@@ -16,7 +16,7 @@ import numpy as np
 
 from swarm.app.common import DEFAULT_SCENARIO, Progress, default_out_dir
 from swarm.domain.errors import ScenarioError, SwarmError
-from swarm.domain.plugins import optimizer_names
+from swarm.domain.plugins import describe, optimizer_names
 from swarm.domain.scenario import Scenario, builtin_names, load_scenario
 
 __all__ = ["main", "sim_main", "coverage_main", "certs_main", "parse_positions", "Progress"]
@@ -107,6 +107,15 @@ def scenarios_main() -> list[dict[str, object]]:
     return rows
 
 
+def _algorithms_line() -> str:
+    """The installed optimizers, with where each third-party one comes from."""
+    names = optimizer_names()
+    return ", ".join(n if describe(n).startswith(BUILTIN_PREFIXES) else f"{n} [{describe(n)}]" for n in names)
+
+
+BUILTIN_PREFIXES = ("coordinator.",)
+
+
 # --- argparse ---------------------------------------------------------------------
 
 
@@ -120,7 +129,11 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="swarm", description="Cooperative visual coverage with a robot swarm (CAO / SPSA).")
+    parser = argparse.ArgumentParser(
+        prog="swarm",
+        description="Cooperative visual coverage with a robot swarm (CAO / SPSA).",
+        epilog=f"installed algorithms (--algorithm): {_algorithms_line()}",
+    )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     p = sub.add_parser("sim", help="run the whole loop in one process")
@@ -159,6 +172,7 @@ def _dispatch(args: argparse.Namespace) -> int:
             print(f"{'name':<15}{'robots':>7}  {'ranges (m)':<18}{'obstacles':>10}{'free area (m^2)':>17}")
             for r in rows:
                 print(f"{r['name']:<15}{r['robots']:>7}  {str(r['ranges']):<18}{r['obstacles']:>10}{r['free_area']:>17}")
+            print(f"\ninstalled algorithms (--algorithm): {_algorithms_line()}")
         return 0
     if args.command == "coverage":
         print(json.dumps(coverage_main(args.scenario, positions=args.positions)))

@@ -39,5 +39,5 @@ def test_builtin_optimizers_register_through_the_entry_point_group():
 def test_an_unknown_algorithm_names_the_installed_ones():
     from swarm import SwarmError, load_scenario, make_optimizer
 
-    with pytest.raises(SwarmError, match=r"unknown algorithm 'nope'; installed: .*baseline, cao, hybrid, spsa"):
+    with pytest.raises(SwarmError, match=r"unknown algorithm 'nope'; installed: baseline, cao, .*spsa"):
         make_optimizer(load_scenario("convex").mission(), "nope")

@@ -295,7 +295,7 @@ BAD = [
         + ROBOT,
         ("environment.obstacles", "2 disconnected regions", "4.00"),
     ),
-    Bad("unknown_algorithm", VALID + '[optimizer]\nalgorithm = "pso"\n', ("optimizer.algorithm", "'pso'", "installed: baseline, cao, hybrid, spsa")),
+    Bad("unknown_algorithm", VALID + '[optimizer]\nalgorithm = "pso"\n', ("optimizer.algorithm", "'pso'", "(installed: baseline, cao, ")),
     Bad("invalid_toml", "seed = = 3\n" + VALID, ("not valid toml", "line 1")),
     Bad("missing_environment", "seed = 3\n" + ROBOT, ("environment", "missing")),
     Bad("missing_boundary", "[environment]\nobstacles = []\n" + ROBOT, ("environment.boundary", "missing")),
