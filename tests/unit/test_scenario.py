@@ -169,8 +169,9 @@ def test_builtin_loads(name: str) -> None:
 
 def test_swarm_scenarios_lists_builtins(capsys: pytest.CaptureFixture[str]) -> None:
     assert cli.main(["scenarios"]) == 0
-    table = capsys.readouterr().out.splitlines()
-    assert [line.split()[0] for line in table[1:]] == sorted(BUILTINS)
+    table, algorithms = capsys.readouterr().out.split("\n\n")
+    assert [line.split()[0] for line in table.splitlines()[1:]] == sorted(BUILTINS)
+    assert algorithms.startswith("installed algorithms (--algorithm): baseline, cao, ")
 
     assert cli.main(["scenarios", "--json"]) == 0
     rows = json.loads(capsys.readouterr().out)
