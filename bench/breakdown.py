@@ -202,7 +202,7 @@ def breakdown(mcap: Path, sc: Scenario, *, cores: int | None = None, max_sense_c
         if stop_at is None or k < stop_at:
             x = np.array([s.pose for s in states], dtype=float)
             opt.observe(k, x, J)
-            x_next = opt.propose(k, x, feas)
+            x_next = feas.limit(x, opt.propose(k, x, feas))
             pieces_ms["optimizer"].append((clock() - t3) / 1e6)
             verified = verified and J == recorded.J and bool(np.array_equal(x_next, recorded.targets))
             replayed += 1

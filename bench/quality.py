@@ -28,9 +28,9 @@ from typing import Any
 import numpy as np
 
 from bench.oracle import oracle
+from swarm.app.sim import SimResult, simulate, true_coverage
 from swarm.domain.clock import Clock
 from swarm.domain.scenario import Scenario, SensorSettings, builtin_names, load_scenario
-from swarm.app.sim import SimResult, simulate, true_coverage
 
 __all__ = [
     "METHODS",

@@ -51,13 +51,25 @@ class CoordinatorCore:
         self.team_changes += 1
         return True
 
-    def step(self, k: int, states: Mapping[str, RobotState], *, t_ns: int = 0) -> Targets:
-        """One CAO step from the state of every robot of the current team for step k."""
-        ordered = [states[rid] for rid in self.ids]
+    def decide(self, k: int, ordered: Sequence[RobotState], *, J: float | None = None) -> tuple[float, np.ndarray]:
+        """J of step k and the (M, 2) targets, from the states of the current team in its order.
+
+        J is measured from the polygons (or given, when a replay re-checks a
+        recorded J); the optimizer observes it and proposes, and the motion
+        limit (at most ``max_step`` per robot, see :meth:`Feasibility.limit`)
+        turns the proposal into where the robots are sent.
+        """
         x = np.array([s.pose for s in ordered], dtype=float)  # (M, 2) metres
         polygons = [s.polygon for s in ordered]
-        J = coverage(polygons, self.mission.free_area)
+        if J is None:
+            J = coverage(polygons, self.mission.free_area)
+        feasible = Feasibility.for_mission(polygons, self.mission)
         self.optimizer.observe(k, x, J)
-        x_next = self.optimizer.propose(k, x, Feasibility.for_mission(polygons, self.mission))
+        x_next = feasible.limit(x, self.optimizer.propose(k, x, feasible))
         self.J.append(J)
+        return J, x_next
+
+    def step(self, k: int, states: Mapping[str, RobotState], *, t_ns: int = 0) -> Targets:
+        """One step from the state of every robot of the current team for step k."""
+        J, x_next = self.decide(k, [states[rid] for rid in self.ids])
         return Targets(step=k, robot_ids=self.ids, targets=x_next, J=J, final=k + 1 >= self.iterations, t_ns=t_ns)

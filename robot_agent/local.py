@@ -38,4 +38,5 @@ class LocalOptimizerPlanner:
         J = coverage([own.polygon, *(n.polygon for n in neighbours.values())], self.mission.free_area)
         self.optimizer.observe(step, x, J)
         self.neighbours_heard.append(len(neighbours))
-        return self.optimizer.propose(step, x, Feasibility.for_mission([own.polygon], self.mission))[0]
+        feasible = Feasibility.for_mission([own.polygon], self.mission)
+        return feasible.limit(x, self.optimizer.propose(step, x, feasible))[0]

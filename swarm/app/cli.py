@@ -19,7 +19,7 @@ from swarm.domain.errors import ScenarioError, SwarmError
 from swarm.domain.plugins import describe, optimizer_names
 from swarm.domain.scenario import Scenario, builtin_names, load_scenario
 
-__all__ = ["main", "sim_main", "coverage_main", "certs_main", "parse_positions", "Progress"]
+__all__ = ["main", "sim_main", "coverage_main", "certs_main", "generate_main", "parse_positions", "Progress"]
 
 
 def _scenario_with_overrides(ref: str, algorithm: str | None, iterations: int | None, seed: int | None) -> Scenario:
@@ -91,6 +91,21 @@ def certs_main(cert_dir: Path, *, robots: str, hosts: Sequence[str] = (), days: 
     return [issued.ca, *issued.certificates.values()]
 
 
+def generate_main(family: str, *, seed: int = 0, out: Path | None = None) -> str:
+    """``swarm scenarios --generate FAMILY``: the generated scenario's TOML, written to ``out`` if given."""
+    from swarm.app.generate import generate_toml
+
+    if seed < 0:
+        raise ScenarioError("--seed", [f"must be non-negative, got {seed}"])
+    text = generate_toml(family, seed)
+    if out is not None:
+        try:
+            out.write_text(text)
+        except OSError as exc:
+            raise ScenarioError(str(out), [f"cannot write: {exc}"]) from exc
+    return text
+
+
 def scenarios_main() -> list[dict[str, object]]:
     rows = []
     for name in builtin_names():
@@ -129,6 +144,8 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from swarm.app.generate import FAMILIES
+
     parser = argparse.ArgumentParser(
         prog="swarm",
         description="Cooperative visual coverage with a robot swarm (CAO / SPSA).",
@@ -139,8 +156,11 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("sim", help="run the whole loop in one process")
     _add_run_options(p)
 
-    p = sub.add_parser("scenarios", help="list the built-in scenarios")
+    p = sub.add_parser("scenarios", help="list the built-in scenarios, or generate a random environment")
     p.add_argument("--json", action="store_true", help="print JSON")
+    p.add_argument("--generate", metavar="FAMILY", choices=FAMILIES, help=f"write a generated scenario of FAMILY ({', '.join(FAMILIES)}) as TOML")
+    p.add_argument("--seed", type=int, default=0, help="seed of the generated scenario (default 0)")
+    p.add_argument("-o", "--out", type=Path, help="TOML file to write (default: stdout)")
 
     p = sub.add_parser("coverage", help="print the noiseless J of a configuration as JSON")
     p.add_argument("scenario", help="built-in name or TOML path")
@@ -163,6 +183,13 @@ def build_parser() -> argparse.ArgumentParser:
 def _dispatch(args: argparse.Namespace) -> int:
     if args.command == "sim":
         sim_main(args.scenario, algorithm=args.algorithm, iterations=args.iterations, seed=args.seed, out=args.out, quiet=args.quiet)
+        return 0
+    if args.command == "scenarios" and args.generate:
+        text = generate_main(args.generate, seed=args.seed, out=args.out)
+        if args.out is None:
+            print(text, end="")
+        else:
+            print(f"wrote {args.out}", file=sys.stderr)
         return 0
     if args.command == "scenarios":
         rows = scenarios_main()

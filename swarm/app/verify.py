@@ -17,7 +17,6 @@ from coordinator.core import CoordinatorCore
 from logs.reader import Recording
 from logs.replay import parse_run, scenario_of
 from swarm.domain.errors import LogError
-from swarm.domain.feasibility import Feasibility
 from swarm.domain.geometry import coverage
 from transport.messages import RobotState
 
@@ -64,10 +63,7 @@ def _replay_into(rec: Recording) -> tuple[CoordinatorCore, CheckResult]:
         J_poly = coverage(polygons, core.mission.free_area)
         if J_poly != t.J:
             return core, CheckResult(n, f"step {k}: recorded J {t.J!r} is not the coverage of the recorded polygons ({J_poly!r})")
-        x = np.array([s.pose for s in ordered], dtype=float)
-        core.optimizer.observe(k, x, t.J)
-        proposed = core.optimizer.propose(k, x, Feasibility.for_mission(polygons, core.mission))
-        core.J.append(t.J)
+        _, proposed = core.decide(k, ordered, J=t.J)
         for i, rid in enumerate(t.robot_ids):
             if not np.array_equal(proposed[i], t.targets[i]):
                 return core, CheckResult(

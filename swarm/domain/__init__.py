@@ -8,7 +8,13 @@ plug-in registry (:mod:`.optimizer`, :mod:`.plugins`), seeded streams
 
 __version__ = "0.1.0"
 
-from swarm.domain.errors import LogError, ProtocolError, ScenarioError, SwarmError, TransportError  # noqa: E402
+from swarm.domain.errors import (  # noqa: E402
+    LogError,
+    ProtocolError,
+    ScenarioError,
+    SwarmError,
+    TransportError,
+)
 from swarm.domain.feasibility import Feasibility  # noqa: E402
 from swarm.domain.optimizer import Optimizer, make_optimizer  # noqa: E402
 from swarm.domain.plugins import optimizer_names  # noqa: E402

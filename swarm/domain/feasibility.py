@@ -6,7 +6,9 @@ drop unsafe candidates) and each robot (to refuse an unsafe target).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
+
 import numpy as np
 import shapely
 from shapely.geometry import Polygon
@@ -26,16 +28,24 @@ class Feasibility:
     candidate are closer than ``separation`` (default: twice the radius; see
     :attr:`Mission.separation` for the margin kept under localisation noise).
 
-    polygons: one (n, 2) vertex array per robot, metres; radius, separation: metres.
+    :meth:`limit` applies the motion limit (``max_step``, metres per step) to
+    whatever a controller proposes. ``polygons`` keeps the reported polygons for
+    controllers that learn from them.
+
+    polygons: one (n, 2) vertex array per robot, metres; radius, separation, max_step: metres.
     """
 
     @classmethod
     def for_mission(cls, polygons: Sequence[np.ndarray], mission: Mission) -> Feasibility:
-        return cls(polygons, mission.radius, separation=mission.separation)
+        return cls(polygons, mission.radius, separation=mission.separation, max_step=mission.max_step)
 
-    def __init__(self, polygons: Sequence[np.ndarray], radius: float, *, separation: float | None = None) -> None:
+    def __init__(
+        self, polygons: Sequence[np.ndarray], radius: float, *, separation: float | None = None, max_step: float = math.inf
+    ) -> None:
         self.radius = radius
         self.separation = 2.0 * radius if separation is None else separation
+        self.max_step = max_step
+        self.polygons = [np.asarray(p, dtype=float) for p in polygons]  # as reported, robot order
         self._safe: list[Polygon] = []
         for verts in polygons:
             poly = as_polygon(verts)
@@ -51,6 +61,31 @@ class Feasibility:
         if safe.is_empty:
             return np.zeros(len(points), dtype=bool)
         return np.asarray(shapely.contains_xy(safe, points[:, 0], points[:, 1]), dtype=bool)
+
+    def limit(self, positions: np.ndarray, wanted: np.ndarray) -> np.ndarray:
+        """The motion limit, the same for every controller: where the robots really go.
+
+        Each robot moves from ``positions`` straight towards ``wanted`` (both (M, 2),
+        metres), at most ``max_step``; a robot whose shortened move would leave its
+        safe region holds, and if the team's moves together break the separation,
+        the robots that moved hold one by one (last first) until it holds. Holding
+        everyone is always allowed.
+        """
+        x = np.asarray(positions, dtype=float)
+        d = np.asarray(wanted, dtype=float) - x
+        n = np.hypot(d[:, 0], d[:, 1])
+        scale = np.where(n > self.max_step, self.max_step / np.maximum(n, 1e-300), 1.0)
+        if np.all(scale == 1.0):
+            return np.array(wanted, dtype=float)  # within the limit: untouched, bit for bit
+        y = x + d * scale[:, None]
+        for i in map(int, np.flatnonzero(scale < 1.0)):
+            if not self.robot_ok(i, y[i : i + 1])[0]:
+                y[i] = x[i]
+        moved = [int(i) for i in np.flatnonzero(np.any(y != x, axis=1))]
+        while moved and not self(y[None])[0]:
+            i = moved.pop()
+            y[i] = x[i]
+        return y
 
     def __call__(self, candidates: np.ndarray) -> np.ndarray:
         """(N,) bool for candidates of shape (N, M, 2), metres."""

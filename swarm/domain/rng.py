@@ -19,6 +19,7 @@ Purposes used by the project (documented here so none collide):
 ``"pose_noise"``   noise on the position a robot reports, per robot per step
 ``"range_noise"``  noise on the visibility boundary, per robot per step
 ``"baseline"``     the naive baseline's perturbations, per robot per step
+``"oracle"``       the offline oracle's restarts (bench.oracle), per restart as ``step``
 
 A third-party optimizer (a plug-in, see :mod:`swarm.domain.plugins`) names its
 own purposes ``"<its package>:<what>"``, e.g. ``"swarm_hillclimb:moves"``, so
@@ -33,7 +34,7 @@ import numpy as np
 
 __all__ = ["stream", "PURPOSES"]
 
-PURPOSES = ("regressor", "candidates", "spsa", "pose_noise", "range_noise", "baseline")
+PURPOSES = ("regressor", "candidates", "spsa", "pose_noise", "range_noise", "baseline", "oracle")
 
 
 def _word(text: str) -> int:

@@ -65,6 +65,11 @@ class SensorSettings:
     range_noise: float = 0.0  # std of radial error on the visibility boundary, metres
 
 
+#: The motion limit, metres per step: each robot moves at most this far, straight, inside
+#: its current visibility polygon shrunk by its radius (``[robot] max_step``).
+DEFAULT_MAX_STEP = 0.25
+
+
 @dataclass(frozen=True, slots=True)
 class Mission:
     """What the coordinator may know: no obstacles, no map."""
@@ -77,6 +82,7 @@ class Mission:
     free_area: float  # square metres, the J normaliser
     bounds: tuple[float, float, float, float]  # (xmin, ymin, xmax, ymax) of the operating area, metres
     pose_noise: float = 0.0  # std of each robot's localisation error, metres (the GPS spec)
+    max_step: float = DEFAULT_MAX_STEP  # the most a robot moves in one step, metres (every controller)
 
     @property
     def separation(self) -> float:
@@ -99,6 +105,7 @@ class Scenario:
     optimizer: OptimizerSettings = field(default_factory=OptimizerSettings)
     sensor: SensorSettings = field(default_factory=SensorSettings)
     radius: float = 0.15
+    max_step: float = DEFAULT_MAX_STEP  # metres per step, straight, for every controller
     source: str = "<memory>"  # file path or "builtin:<name>"
     text: str = ""  # the TOML it was loaded from, verbatim
 
@@ -132,6 +139,7 @@ class Scenario:
             free_area=float(self.world().area),
             bounds=(float(xs.min()), float(ys.min()), float(xs.max()), float(ys.max())),
             pose_noise=self.sensor.pose_noise,
+            max_step=self.max_step,
         )
 
     def replace(self, **changes: Any) -> Scenario:
@@ -181,7 +189,7 @@ _ENV = {"boundary", "obstacles"}
 _ROBOT = {"start", "range", "id"}
 _SENSOR = {f.name for f in dataclasses.fields(SensorSettings)}
 _OPT = {f.name for f in dataclasses.fields(OptimizerSettings)}
-_BODY = {"radius"}
+_BODY = {"radius", "max_step"}
 
 
 class _Problems:
@@ -325,6 +333,7 @@ def parse_scenario(text: str, *, source: str = "<memory>", default_name: str = "
     optimizer = _section(doc, "optimizer", OptimizerSettings, out)
     body = doc.get("robot", {})
     radius = 0.15
+    max_step = DEFAULT_MAX_STEP
     if not isinstance(body, dict):
         out.add("robot", f"expected a table, got {_type_name(body)}")
     else:
@@ -335,6 +344,12 @@ def parse_scenario(text: str, *, source: str = "<memory>", default_name: str = "
                 out.add("robot.radius", f"must be positive, got {rv}")
             elif rv is not None:
                 radius = rv
+        if "max_step" in body:
+            mv = _number(body["max_step"], "robot.max_step", out)
+            if mv is not None and not mv > 0:
+                out.add("robot.max_step", f"must be positive, got {mv}")
+            elif mv is not None:
+                max_step = mv
 
     robots = _robots(doc.get("robots"), out)
 
@@ -385,6 +400,7 @@ def parse_scenario(text: str, *, source: str = "<memory>", default_name: str = "
         optimizer=optimizer,
         sensor=sensor,
         radius=radius,
+        max_step=max_step,
         source=source,
         text=text,
     )
