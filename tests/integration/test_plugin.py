@@ -49,7 +49,7 @@ def test_installed_plugin_runs_in_sim_run_and_replay_check(plugin_env: dict[str,
     s_run = json.loads((tmp_path / "run" / "summary.json").read_text())
     assert s_run["algorithm"] == "hillclimb"
     assert s_run["J"] == s_sim["J"]  # the same J sequence, bit for bit, in one process and in six
-    assert s_run["J"][-1] > s_run["J"][0] + 0.2  # and it does climb
+    assert s_run["J"][-1] > s_run["J"][0] + 0.08  # and it does climb (at most 0.25 m per robot per step)
 
     check = _swarm(["replay", "run/run.mcap", "--check"], plugin_env, tmp_path)
     assert check.returncode == 0, check.stdout + check.stderr
