@@ -99,8 +99,18 @@ def test_spread_is_median_and_min_max() -> None:
 
 
 def test_checkpoints() -> None:
-    assert checkpoints(500) == [100, 300, 500]
-    assert checkpoints(150) == [30, 90, 150]
+    assert checkpoints(500) == [100, 200, 300, 500]
+    assert checkpoints(150) == [30, 60, 90, 150]
+
+
+def test_environments_are_the_builtins_and_the_held_out_generated_set() -> None:
+    envs = quality.default_environments()
+    assert envs[:5] == ["convex", "heterogeneous", "obstacles3", "obstacles4", "obstacles5"]
+    assert len(envs) == 5 + 24 and {quality.family_of(e) for e in envs} == {"built-in", "office", "hall", "building"}
+    assert all(int(e.removeprefix(quality.family_of(e))) >= 100 for e in envs[5:])  # the test seeds, never the tuning ones
+    assert quality.environment("hall103").name == "hall103"
+    with pytest.raises(ValueError, match="unknown environment 'maze3'"):
+        quality.family_of("maze3")
 
 
 # --- the loop and the baseline ----------------------------------------------------------
@@ -204,15 +214,17 @@ def _results() -> dict[str, Any]:
     def s(median: float, lo: float, hi: float) -> dict[str, float]:
         return {"median": median, "min": lo, "max": hi}
 
-    def row(method: str, base: float) -> dict[str, Any]:
+    def row(env: str, method: str, base: float) -> dict[str, Any]:
         return {
-            "scenario": "convex",
+            "scenario": env,
+            "family": quality.family_of(env),
             "noise": "noiseless",
             "method": method,
             "summary": {
                 "J_true@2": s(base, base - 0.1, base + 0.1),
                 "J_true@10": s(base + 0.2, base + 0.1, base + 0.3),
-                "J/oracle": s(base / 2, base / 2 - 0.01, base / 2 + 0.01),
+                "J/oracle@2": s(base / 2, base / 2 - 0.01, base / 2 + 0.01),
+                "J/oracle@10": s(base, base - 0.02, base + 0.02),
                 "steps_to_95%": s(7.0, 5.0, 9.0),
                 "distance_m": s(12.5, 10.25, 14.75),
             },
@@ -222,7 +234,7 @@ def _results() -> dict[str, Any]:
         "command": "python -m bench quality --test",
         "machine": {"cpus": 64, "python": "3.11.0", "platform": "TestOS-1.0", "processor": "z80"},
         "settings": {
-            "scenarios": ["convex"],
+            "scenarios": ["convex", "office100"],
             "seeds": [1, 2],
             "iterations": 10,
             "checkpoints": [2, 10],
@@ -230,8 +242,11 @@ def _results() -> dict[str, Any]:
             "methods": ["cao", "baseline"],
             "oracle": {"restarts": 3, "points": 50},
         },
-        "oracle": {"convex": {"start_J": 0.2468, "J": 0.9876, "upper_bound": 1.0, "evaluations": 4321, "wall_s": 2.5}},
-        "rows": [row("cao", 0.61), row("baseline", 0.43)],
+        "oracle": {
+            "convex": {"robots": 4, "start_J": 0.2468, "J": 0.9876, "source": "restart 0", "upper_bound": 1.0, "evaluations": 4321, "wall_s": 2.5},
+            "office100": {"robots": 6, "start_J": 0.1, "J": 0.8, "source": "seed 0", "upper_bound": 1.0, "evaluations": 99, "wall_s": 9.0},
+        },
+        "rows": [row("convex", "cao", 0.61), row("convex", "baseline", 0.43), row("office100", "cao", 0.81), row("office100", "baseline", 0.23)],
         "wall_s": 98.7,
         "cpu_s": 180.4,
         "workers": 2,
@@ -245,13 +260,14 @@ def test_markdown_is_generated_from_the_results() -> None:
     assert "`python -m bench quality --test`" in first
     assert "64 CPUs" in first and "TestOS-1.0" in first
     assert "in 99 s wall (180 s of CPU" in first and "2 worker processes" in first
-    assert "| convex | 0.247 | 0.9876 | 1.0000 | 0.988 | 4321 | 2.5 |" in rest
-    assert "| convex | cao | baseline |" not in md  # methods are columns of the J / oracle table
-    assert "| scenario | cao | baseline |" in rest
-    assert "| convex | 0.305 (0.295–0.315) | 0.215 (0.205–0.225) |" in rest
-    assert "| scenario | method | J_true@2 | J_true@10 | J / oracle | steps to 95% | distance m |" in rest
-    assert "| convex | cao | 0.610 (0.510–0.710) | 0.810 (0.710–0.910) | 0.305 (0.295–0.315) | 7 (5–9) | 12.5 (10.2–14.8) |" in rest
-    assert "| convex | baseline | 0.430 (0.330–0.530) |" in md
+    assert "| family | environments | cao | baseline |" in rest
+    # per family: median over environments of the median over seeds / the worst single run
+    assert "| built-in | 1 | 0.610 / 0.590 | 0.430 / 0.410 |" in rest
+    assert "| office | 1 | 0.810 / 0.790 | 0.230 / 0.210 |" in rest
+    assert "| overall | 2 | 0.710 / 0.590 | 0.330 / 0.210 |" in rest
+    assert "| convex | 4 | 0.247 | 0.9876 | restart 0 | 1.0000 | 0.988 | 2.5 |" in rest
+    assert "| environment | method | J_true@2 | J_true@10 | J / oracle@10 | steps to 95% | distance m |" in rest
+    assert "| convex | cao | 0.610 (0.510–0.710) | 0.810 (0.710–0.910) | 0.610 (0.590–0.630) | 7 (5–9) | 12.5 (10.2–14.8) |" in rest
 
 
 def test_run_writes_json_md_and_png_consistent_with_the_runs(tmp_path: Path) -> None:
@@ -268,17 +284,19 @@ def test_run_writes_json_md_and_png_consistent_with_the_runs(tmp_path: Path) -> 
     )
     saved = json.loads((tmp_path / "quality.json").read_text())
     assert (tmp_path / "quality.md").read_text() == markdown(saved)
-    assert (tmp_path / "quality_curves.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    assert saved["settings"]["checkpoints"] == [2, 7, 12]
+    assert (tmp_path / "quality_curves_noiseless.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert saved["settings"]["checkpoints"] == [2, 4, 7, 12]
     J_oracle = saved["oracle"]["convex"]["J"]
     assert J_oracle == results["oracle"]["convex"]["J"]
     row = next(r for r in saved["rows"] if r["method"] == "baseline")
     curves = [run_loop(make_scenario("convex", noise="noiseless", seed=s, iterations=12), "baseline") for s in (1, 2)]
     assert row["per_seed"]["J_true@7"] == [c.J_true[6] for c in curves]
-    assert row["per_seed"]["J/oracle"] == [c.J_true[-1] / J_oracle for c in curves]
+    assert row["per_seed"]["J/oracle@12"] == [c.J_true[-1] / J_oracle for c in curves]
     assert row["per_seed"]["steps_to_95%"] == [steps_to_fraction(c.J_true) for c in curves]
     assert row["per_seed"]["distance_m"] == [sum(c.distance) for c in curves]
     assert row["summary"]["J_true@12"] == spread(c.J_true[-1] for c in curves)
+    # The oracle polished the best on-line final configuration: no run beats it.
+    assert all(v <= 1.0 for r in saved["rows"] for v in r["per_seed"]["J/oracle@12"])
 
 
 def test_quick_flag_runs_the_quick_preset(monkeypatch: pytest.MonkeyPatch) -> None:
