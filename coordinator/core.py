@@ -35,8 +35,10 @@ class CoordinatorCore:
         """Change the team (a robot lost or (re)joined); True if it changed.
 
         The optimizer's dimension is 2 x team size, so it is rebuilt for the new
-        team and starts a fresh window; its random streams are keyed by robot id
-        and step, so the rebuilt optimizer is as reproducible as the first.
+        team and starts a fresh window (an optimizer with a ``for_team(mission)``
+        method makes its own successor instead, keeping what it learned); random
+        streams are keyed by robot id and step, so the rebuilt optimizer is as
+        reproducible as the first.
         """
         wanted = set(ids)
         unknown = wanted - {r.id for r in self.mission.robots}
@@ -46,7 +48,8 @@ class CoordinatorCore:
         if new == self.ids:
             return False
         sub = dataclasses.replace(self.mission, robots=tuple(r for r in self.mission.robots if r.id in wanted))
-        self.optimizer = self._factory(sub)
+        keep = getattr(self.optimizer, "for_team", None)  # an optimizer that learns a map keeps it across team changes
+        self.optimizer = keep(sub) if callable(keep) else self._factory(sub)
         self.ids = new
         self.team_changes += 1
         return True
