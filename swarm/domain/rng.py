@@ -20,6 +20,7 @@ Purposes used by the project (documented here so none collide):
 ``"range_noise"``  noise on the visibility boundary, per robot per step
 ``"baseline"``     the naive baseline's perturbations, per robot per step
 ``"oracle"``       the offline oracle's restarts (bench.oracle), per restart as ``step``
+``"explore"``      the explore controller's sidestep when a robot is stuck, per robot per step
 
 A third-party optimizer (a plug-in, see :mod:`swarm.domain.plugins`) names its
 own purposes ``"<its package>:<what>"``, e.g. ``"swarm_hillclimb:moves"``, so
@@ -34,7 +35,7 @@ import numpy as np
 
 __all__ = ["stream", "PURPOSES"]
 
-PURPOSES = ("regressor", "candidates", "spsa", "pose_noise", "range_noise", "baseline", "oracle")
+PURPOSES = ("regressor", "candidates", "spsa", "pose_noise", "range_noise", "baseline", "oracle", "explore")
 
 
 def _word(text: str) -> int:

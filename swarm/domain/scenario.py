@@ -49,7 +49,7 @@ class RobotSpec:
 
 @dataclass(frozen=True, slots=True)
 class OptimizerSettings:
-    algorithm: str = "cao"
+    algorithm: str = "explore"  # the map-free explore-then-place controller; "cao" is the original work
     iterations: int = 300
     L: int = 21
     N: int = 30

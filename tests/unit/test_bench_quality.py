@@ -118,7 +118,7 @@ def test_environments_are_the_builtins_and_the_held_out_generated_set() -> None:
 
 def test_bench_loop_is_swarm_sim_with_the_optimizer_named() -> None:
     sc = make_scenario("obstacles5", noise="noisy", seed=2, iterations=20)
-    ref, mine = simulate(sc), run_loop(sc, "cao")
+    ref, mine = simulate(sc.replace(algorithm="cao")), run_loop(sc, "cao")
     assert mine.J == ref.J
     assert mine.J_true == ref.J_true
     assert mine.positions == ref.positions

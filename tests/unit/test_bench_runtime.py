@@ -199,7 +199,7 @@ def test_breakdown_of_a_recording_that_missed_a_state_replays_up_to_it(tmp_path)
 
 
 def test_breakdown_notices_a_recording_the_optimizer_does_not_reproduce(tmp_path):
-    sc = load_scenario("convex").replace(iterations=4, seed=2)
+    sc = load_scenario("convex").replace(iterations=4, seed=2, algorithm="cao")  # CAO draws its candidates from the seed
     _record(tmp_path / "run.mcap", sc)
     assert not breakdown.breakdown(tmp_path / "run.mcap", sc.replace(seed=3))["replay_verified"]
 

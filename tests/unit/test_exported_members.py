@@ -10,7 +10,7 @@ EXPORTS = {
     "swarm": GROUND,
     "swarm.domain": GROUND,
     "transport": ["Bus", "Event", "MemoryBus", "RobotState", "Targets", "decode"],
-    "coordinator": ["Baseline", "CAO", "CoordinatorCore", "Hybrid", "SPSA"],
+    "coordinator": ["Baseline", "CAO", "CoordinatorCore", "Explorer", "Hybrid", "SPSA"],
     "robot_agent": ["LocalPlanner", "Motion", "Reading", "RobotAgent", "RobotCore", "Sensor", "SimMotion", "SimSensor"],
     "logs": ["Recorded", "Recorder", "Recording", "read_recording"],
 }

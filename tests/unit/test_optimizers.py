@@ -17,7 +17,7 @@ from swarm.domain.feasibility import Feasibility
 from swarm.domain.rng import PURPOSES, stream
 from swarm.domain.scenario import Scenario, load_scenario
 
-ALGORITHMS = ("cao", "spsa", "hybrid", "baseline")  # the built-ins
+ALGORITHMS = ("cao", "spsa", "hybrid", "baseline", "explore")  # the built-ins
 from swarm.app.sim import SimResult, simulate
 from transport.messages import RobotState
 
@@ -228,8 +228,9 @@ def test_team_holds_when_no_candidate_is_feasible(algorithm: str, half: float) -
         x = targets
     if half < 1.0:
         assert all(held)
-    else:  # the same loop does move the team when there is room (SPSA may land back on its probe)
+    elif algorithm != "explore":  # the same loop does move the team when there is room (SPSA may land back on its probe)
         assert not all(held)
+    # Explore sees walls all round a 4 m square that every robot already covers: nothing to gain, so it may hold.
 
 
 @functools.cache  # shared by the free-space test and the separation test below

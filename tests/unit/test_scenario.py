@@ -136,7 +136,7 @@ def test_defaults(tmp_path: Path) -> None:
     assert sc.seed == 0
     assert sc.obstacles == ()
     assert sc.optimizer == OptimizerSettings(
-        algorithm="cao", iterations=300, L=21, N=30, T_h=10, c=0.2, eta=0.15, hybrid_spsa_steps=15
+        algorithm="explore", iterations=300, L=21, N=30, T_h=10, c=0.2, eta=0.15, hybrid_spsa_steps=15
     )
     assert sc.sensor == SensorSettings(pose_noise=0.0, range_noise=0.0)
     assert sc.radius == 0.15

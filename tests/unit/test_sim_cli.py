@@ -32,7 +32,7 @@ def test_sim_writes_summary(tmp_path: Path, capsys: pytest.CaptureFixture[str]) 
     assert cli.main(["sim", "convex", "--iterations", "20", "--seed", "1", "--out", str(out)]) == 0
     summary = json.loads((out / "summary.json").read_text())
     assert SUMMARY_KEYS <= set(summary) <= SUMMARY_KEYS | {"distance"}
-    assert (summary["scenario"], summary["algorithm"], summary["seed"], summary["iterations"]) == ("convex", "cao", 1, 20)
+    assert (summary["scenario"], summary["algorithm"], summary["seed"], summary["iterations"]) == ("convex", "explore", 1, 20)
     assert summary["robots"] == [{"id": f"r{i}", "range": 3.5} for i in range(1, 5)]
     assert len(summary["J"]) == 20
     assert len(summary["J_true"]) == 20

@@ -1,0 +1,671 @@
+"""A map-free explore-then-place coverage controller.
+
+The controller never sees the obstacle map. It learns one from what the robots
+report: every step, each robot's visibility polygon P_i (reported at its
+reported pose x_i) is rasterised onto a grid of cells of side h over the
+mission's bounding box:
+
+* a cell is *seen* once its centre has fallen inside some P_i;
+* a cell is *wall* once a wall edge of some P_i crossed it. The boundary of a
+  range-limited visibility polygon has three kinds of edge: arcs of the range
+  circle (both ends at distance ~ r_i from x_i), shadow edges (collinear with
+  x_i: the view continues behind them) and walls (everything else). Only walls
+  are evidence of an obstacle; range and pose noise move vertices radially
+  about the robot, so shadow edges stay radial and the test is exact.
+
+Everything else is *unknown*. The planner values cell c at v_c = 1 if seen,
+1/2 if wall (a wall cell is partly free), w if unknown and *live*, 0 otherwise.
+A live unknown cell is connected to seen free space through non-wall cells and
+not *dead* (dead: the learned map says a robot sees it from where it stands,
+within r_i - 2h, yet its polygon did not cover it). The optimism weight is
+
+    w = 1                                   while A - area(seen) > 1% of A,
+    w = clip((A - area(seen)) / area(live), 0, 1)   after that,
+
+with A the mission's free area: while much is unseen, unknown space counts as
+free (that is what drives exploration); once the seen area is close to A the
+unknown cells left are mostly obstacle, and lose their value.
+
+Planning (at the first step, then every ``replan`` = 8 steps if the map grew by
+more than 0.2% of A, or every 32 steps on any change):
+
+1. Traversable cells: seen, at least radius + margin (0.1 m + 3 pose-noise
+   std) from wall cells and at least radius from unknown cells, connected to
+   a robot.
+2. Candidates: about 350 traversable cells on a lattice, plus the robots and
+   the old targets. The learned visibility V(p, r) is ray-cast on the grid
+   (2 pi r / 0.7h rays sampled every h/2; a ray stops at the edge of the grid
+   and after its first wall cell; unknown cells are transparent). Lattice
+   masks are cached and dropped only when a newly blocking cell was visible
+   from them.
+3. Placement: maximise  S(x) = J_hat(x) - c_travel * sum_i |x_i - x_i(now)|,
+   J_hat(x) = sum_c v_c [c in U_i V(x_i, r_i)] (cells of h^2; wall cells
+   count 1/2), from three starts: greedy (largest range first, each robot at
+   the candidate adding most), the old targets, the current positions. Each is
+   improved by coordinate ascent over the candidates (each robot to its best
+   candidate given the others) and then pattern moves of 0.4, 0.2, 0.1 m.
+   Targets keep ``separation`` + 0.05 m apart. The new plan replaces the old
+   one only if S is higher by 0.2% (no thrashing); robots of equal range are
+   then matched to targets by pairwise swaps that shorten the summed path.
+4. Motion: a navigation function phi_i (8-connected geodesic distance to the
+   target over traversable cells, by repeated relaxation) per target. Each step
+   robot i moves to the point of rings of radius max_step, max_step/2,
+   max_step/4 around x_i (or straight onto the target when within max_step)
+   with the smallest phi_i that lies in its current visibility polygon shrunk
+   by the radius (``Feasibility.robot_ok``) and keeps ``separation`` from the
+   robots already decided (their proposals) and from those not yet decided
+   (their current positions), so holding is always a feasible fall-back and
+   the whole configuration is checked once more before it is returned.
+   A robot blocked by another steps aside (giving up at most 0.3 m of phi);
+   one parked within 1.2 m of a robot blocked for 3 steps moves away from it
+   (doors); one that made no progress for 10 steps takes a random feasible
+   sidestep drawn from the ``"explore"`` stream (robot id, step). Nothing else
+   is random, so the same inputs give the same proposals bit for bit.
+
+The map persists across team changes (:meth:`Explorer.for_team`).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import shapely
+
+from swarm.domain.feasibility import Feasibility
+from swarm.domain.rng import stream
+from swarm.domain.scenario import Mission
+
+__all__ = ["Explorer", "LearnedMap"]
+
+_SHADOW_SIN = 1e-6  # |sin| of the angle between an edge and the ray to its end below which it is a shadow edge
+_ARC_SLACK = 0.25  # an edge whose ends are both within this of r_i (metres) is part of the range arc
+_STALLED = 3  # steps without progress after which a robot counts as blocked
+_MAKE_WAY = 1.2  # metres: a robot parked this close to a blocked one moves away from it
+_YIELD = 0.3  # metres of progress a blocked robot may give up to step aside
+_NEIGHBOURS = ((0, 1, 1.0), (1, 0, 1.0), (0, -1, 1.0), (-1, 0, 1.0), (1, 1, math.sqrt(2)), (1, -1, math.sqrt(2)), (-1, 1, math.sqrt(2)), (-1, -1, math.sqrt(2)))
+
+
+def _shift_or(a: np.ndarray, k: int) -> np.ndarray:
+    """Binary dilation of ``a`` ((ny, nx) bool) by a disk of k cells."""
+    out = a.copy()
+    ny, nx = a.shape
+    for dy in range(-k, k + 1):
+        for dx in range(-k, k + 1):
+            if (dx, dy) == (0, 0) or dx * dx + dy * dy > k * k + k:
+                continue
+            ys, yd = (slice(0, ny - dy), slice(dy, ny)) if dy >= 0 else (slice(-dy, ny), slice(0, ny + dy))
+            xs, xd = (slice(0, nx - dx), slice(dx, nx)) if dx >= 0 else (slice(-dx, nx), slice(0, nx + dx))
+            out[yd, xd] |= a[ys, xs]
+    return out
+
+
+class LearnedMap:
+    """The explored map: seen and wall cells on a grid over the mission's bounds.
+
+    bounds: (xmin, ymin, xmax, ymax) metres; h: cell side, metres.
+    """
+
+    def __init__(self, bounds: tuple[float, float, float, float], h: float) -> None:
+        xmin, ymin, xmax, ymax = bounds
+        self.h = h
+        self.x0, self.y0 = xmin, ymin
+        self.nx = max(1, math.ceil((xmax - xmin) / h))
+        self.ny = max(1, math.ceil((ymax - ymin) / h))
+        self.xc = xmin + (np.arange(self.nx) + 0.5) * h
+        self.yc = ymin + (np.arange(self.ny) + 0.5) * h
+        self.seen = np.zeros((self.ny, self.nx), dtype=bool)
+        self.wall = np.zeros((self.ny, self.nx), dtype=bool)
+        self.version = 0  # bumped whenever a cell changes
+
+    def copy(self) -> LearnedMap:
+        other = LearnedMap((self.x0, self.y0, self.x0 + self.nx * self.h, self.y0 + self.ny * self.h), self.h)
+        other.seen, other.wall, other.version = self.seen.copy(), self.wall.copy(), self.version
+        return other
+
+    def cell(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(iy, ix, inside) of the cells holding ``points`` ((n, 2) metres); clipped indices."""
+        ix = np.floor((points[..., 0] - self.x0) / self.h).astype(np.int64)
+        iy = np.floor((points[..., 1] - self.y0) / self.h).astype(np.int64)
+        inside = (ix >= 0) & (ix < self.nx) & (iy >= 0) & (iy < self.ny)
+        return np.clip(iy, 0, self.ny - 1), np.clip(ix, 0, self.nx - 1), inside
+
+    def add(self, pose: np.ndarray, polygon: np.ndarray, r: float) -> bool:
+        """Rasterise one reported visibility polygon ((n, 2) metres, seen from ``pose``); True if the map changed."""
+        poly = np.asarray(polygon, dtype=float)
+        if len(poly) < 3:
+            return False
+        geom = shapely.Polygon(poly)
+        if not geom.is_valid:
+            geom = shapely.make_valid(geom)
+        lo = np.min(poly, axis=0)
+        hi = np.max(poly, axis=0)
+        i0, i1 = np.searchsorted(self.xc, [lo[0], hi[0]])
+        j0, j1 = np.searchsorted(self.yc, [lo[1], hi[1]])
+        changed = False
+        if i1 > i0 and j1 > j0:
+            gx, gy = np.meshgrid(self.xc[i0:i1], self.yc[j0:j1])
+            inside = np.asarray(shapely.contains_xy(geom, gx, gy), dtype=bool)
+            block = self.seen[j0:j1, i0:i1]
+            if np.any(inside & ~block):
+                block |= inside
+                changed = True
+        # Wall edges: neither on the range arc nor radial (shadow edges).
+        a, b = poly, np.roll(poly, -1, axis=0)
+        ra, rb = a - pose, b - pose
+        da, db = np.hypot(ra[:, 0], ra[:, 1]), np.hypot(rb[:, 0], rb[:, 1])
+        seg = b - a
+        length = np.hypot(seg[:, 0], seg[:, 1])
+        cross = np.abs(ra[:, 0] * rb[:, 1] - ra[:, 1] * rb[:, 0])
+        radial = cross <= _SHADOW_SIN * np.maximum(length, 1e-12) * np.maximum(np.maximum(da, db), 1e-12)
+        arc = (da >= r - _ARC_SLACK) & (db >= r - _ARC_SLACK)
+        walls = ~radial & ~arc & (length > 1e-9)
+        if np.any(walls):
+            n = np.maximum(2, np.ceil(length[walls] / (0.25 * self.h)).astype(int) + 1)
+            owner = np.repeat(np.arange(len(n)), n)
+            t = (np.arange(len(owner)) - np.repeat(np.cumsum(n) - n, n)) / (n[owner] - 1)
+            pts = a[walls][owner] + t[:, None] * seg[walls][owner]
+            # Walls on the bounding box lie on the grid's edge, a rounding error either side.
+            lo_b = np.array([self.x0, self.y0])
+            hi_b = lo_b + self.h * np.array([self.nx, self.ny])
+            pts = np.where((pts < lo_b) & (pts > lo_b - 0.5 * self.h), lo_b, pts)
+            pts = np.where((pts >= hi_b) & (pts < hi_b + 0.5 * self.h), hi_b - 1e-9, pts)
+            iy, ix, ok = self.cell(pts)
+            # Make each edge's chain of cells 4-connected, so no ray slips between diagonal cells.
+            same = np.concatenate([[False], owner[1:] == owner[:-1]])
+            diag = same & np.concatenate([[False], (iy[1:] != iy[:-1]) & (ix[1:] != ix[:-1])])
+            iy = np.concatenate([iy, np.roll(iy, 1)[diag]])
+            ix = np.concatenate([ix, ix[diag]])
+            ok = np.concatenate([ok, ok[diag] & np.roll(ok, 1)[diag]])
+            iy, ix = iy[ok], ix[ok]
+            if len(iy) and not np.all(self.wall[iy, ix]):
+                self.wall[iy, ix] = True
+                changed = True
+        if changed:
+            self.version += 1
+        return changed
+
+    @property
+    def seen_area(self) -> float:
+        return float(np.count_nonzero(self.seen & ~self.wall)) * self.h * self.h
+
+    def unknown(self) -> np.ndarray:
+        return ~self.seen & ~self.wall
+
+
+class _Rays:
+    """Ray-cast visibility on the learned map for one range r (metres).
+
+    Rays are sampled every h/2 along 2 pi r / (0.7 h) directions; a ray stops at
+    its first blocking cell or at the edge of the grid. From a cell centre the
+    cells a ray passes are fixed integer offsets, precomputed once.
+    """
+
+    def __init__(self, r: float, h: float) -> None:
+        n_rays = max(16, math.ceil(2.0 * math.pi * r / (0.7 * h)))
+        ds = 0.5 * h
+        d = (np.arange(math.ceil(r / ds)) + 0.5) * ds
+        d = d[d < r]
+        th = np.linspace(0.0, 2.0 * math.pi, n_rays, endpoint=False)
+        self.offsets = d[None, :, None] * np.stack([np.cos(th), np.sin(th)], axis=1)[:, None, :]  # (R, S, 2) metres
+        cells = np.floor(0.5 + self.offsets / h).astype(np.int64)
+        self.dx, self.dy = cells[..., 0], cells[..., 1]  # (R, S)
+        self.r = r
+
+    def _rows(self, grid: LearnedMap, block: np.ndarray, iy: np.ndarray, ix: np.ndarray, inside: np.ndarray, out: np.ndarray, c0: int) -> None:
+        S = iy.shape[-1]
+        flat = iy * grid.nx + ix
+        stop = block.reshape(-1)[flat] | ~inside
+        hit = stop.any(axis=2)
+        first = np.argmax(stop, axis=2)
+        # A ray sees up to and including its first wall cell (partly free), nothing off the grid.
+        last = np.where(hit, first + np.take_along_axis(inside, first[..., None], axis=2)[..., 0], S)
+        valid = np.arange(S)[None, None, :] < last[..., None]
+        rows = np.broadcast_to(np.arange(c0, c0 + len(iy))[:, None, None], flat.shape)
+        out[rows[valid], flat[valid]] = True
+
+    def masks(self, grid: LearnedMap, block: np.ndarray, points: np.ndarray, *, chunk: int = 48) -> np.ndarray:
+        """(C, ny*nx) bool: cells each of ``points`` ((C, 2) metres) sees on the learned map."""
+        out = np.zeros((len(points), grid.nx * grid.ny), dtype=bool)
+        for c0 in range(0, len(points), chunk):
+            p = points[c0 : c0 + chunk]
+            iy, ix, inside = grid.cell(p[:, None, None, :] + self.offsets[None])
+            self._rows(grid, block, iy, ix, inside, out, c0)
+        return out
+
+    def cell_masks(self, grid: LearnedMap, block: np.ndarray, cells: np.ndarray, *, chunk: int = 64) -> np.ndarray:
+        """(C, ny*nx) bool: cells seen from the centres of ``cells`` ((C, 2) int: iy, ix)."""
+        out = np.zeros((len(cells), grid.nx * grid.ny), dtype=bool)
+        for c0 in range(0, len(cells), chunk):
+            c = cells[c0 : c0 + chunk]
+            iy = c[:, 0, None, None] + self.dy[None]
+            ix = c[:, 1, None, None] + self.dx[None]
+            inside = (ix >= 0) & (ix < grid.nx) & (iy >= 0) & (iy < grid.ny)
+            self._rows(grid, block, np.clip(iy, 0, grid.ny - 1), np.clip(ix, 0, grid.nx - 1), inside, out, c0)
+        return out
+
+
+def _geodesic(trav: np.ndarray, goal: tuple[int, int]) -> np.ndarray:
+    """8-connected distance (cells) from ``goal`` (iy, ix) over ``trav`` ((ny, nx) bool); inf where unreachable."""
+    ny, nx = trav.shape
+    D = np.full((ny + 2, nx + 2), np.inf)
+    core = D[1:-1, 1:-1]
+    core[goal] = 0.0
+    blocked = ~trav.copy()
+    blocked[goal] = False
+    for _ in range(4 * (nx + ny) + 10):
+        best = core.copy()
+        for dy, dx, cost in _NEIGHBOURS:
+            np.minimum(best, D[1 + dy : ny + 1 + dy, 1 + dx : nx + 1 + dx] + cost, out=best)
+        best[blocked] = np.inf
+        if np.array_equal(best, core):
+            break
+        core[...] = best
+    return core.copy()
+
+
+class Explorer:
+    """Map-free explore-then-place controller (see the module docstring).
+
+    Keyword options: ``max_step`` (metres per step, default the mission's
+    ``max_step`` or 0.25), ``replan`` (steps between plans while the map grows).
+    """
+
+    name = "explore"
+
+    def __init__(self, mission: Mission, *, max_step: float | None = None, replan: int = 8, grid: LearnedMap | None = None) -> None:
+        self.mission = mission
+        self.ids = tuple(r.id for r in mission.robots)
+        self.ranges = np.array([r.range for r in mission.robots], dtype=float)
+        self.max_step = float(getattr(mission, "max_step", 0.25) if max_step is None else max_step)
+        self.replan = replan
+        xmin, ymin, xmax, ymax = mission.bounds
+        h = max(0.2, math.sqrt((xmax - xmin) * (ymax - ymin) / 12000.0))
+        self.map = grid.copy() if grid is not None else LearnedMap(mission.bounds, h)
+        self.margin = 0.1 + 3.0 * mission.pose_noise  # metres kept from seen walls beyond the body radius
+        self._rays = {float(r): _Rays(float(r), self.map.h) for r in sorted(set(self.ranges.tolist()))}
+        self.targets: np.ndarray | None = None  # (M, 2) metres
+        self._fields: list[np.ndarray | None] = [None] * len(self.ids)
+        self._plan_step = -(10**9)
+        self._plan_version = -1
+        self._plan_cells = 0
+        self._trav: np.ndarray | None = None
+        self._best_d = np.full(len(self.ids), np.inf)  # best geodesic distance to target so far
+        self._stall = np.zeros(len(self.ids), dtype=int)
+        self.explore_until = 0.01  # fraction of the free area left unseen below which unknown cells lose their value
+        self.dead = np.zeros_like(self.map.seen)
+        self.w = 1.0
+        self.travel_cost = 4e-4  # J given up per metre of travel, when choosing between placements
+        self.wall_value = 0.5  # a wall cell is about half free space
+        self._cache: dict[float, dict[int, np.ndarray]] = {}
+        self._block_prev = np.zeros_like(self.map.seen)
+
+    def for_team(self, mission: Mission) -> Explorer:
+        """A fresh Explorer for another team (robots keyed by id) keeping the learned map.
+
+        The new team plans afresh on its first step; what was learned about the
+        area (seen, wall and dead cells) is kept, whoever learned it.
+        """
+        other = Explorer(mission, max_step=self.max_step, replan=self.replan, grid=self.map)
+        other.dead = self.dead.copy()
+        return other
+
+    # --- the Optimizer protocol ---------------------------------------------------------
+
+    def observe(self, step: int, positions: np.ndarray, J: float) -> None:
+        pass  # the map is built from the polygons handed to propose
+
+    def propose(self, step: int, positions: np.ndarray, feasible: Feasibility) -> np.ndarray:
+        x = np.asarray(positions, dtype=float)
+        for i, poly in enumerate(feasible.polygons):
+            self.map.add(x[i], poly, float(self.ranges[i]))
+        if self.targets is None or self._due(step):
+            self._plan(x, feasible.separation)
+            self._plan_step = step
+            self._plan_version = self.map.version
+            self._plan_cells = self._cells()
+        return self._move(step, x, feasible)
+
+    # --- planning -----------------------------------------------------------------------
+
+    def _cells(self) -> int:
+        return int(np.count_nonzero(self.map.seen)) + int(np.count_nonzero(self.map.wall))
+
+    def _due(self, step: int) -> bool:
+        """Re-plan every ``replan`` steps while the map grows by more than a sliver, and
+        every ``4 * replan`` steps on any change (noise keeps adding a few cells)."""
+        since = step - self._plan_step
+        if since < self.replan or self.map.version == self._plan_version:
+            return False
+        grown = (self._cells() - self._plan_cells) * self.map.h**2
+        return grown > 0.002 * self.mission.free_area or since >= 4 * self.replan
+
+    def _traversable(self, x: np.ndarray) -> np.ndarray:
+        m, h = self.map, self.map.h
+        near_wall = _shift_or(m.wall, math.ceil((self.mission.radius + self.margin) / h))
+        near_unknown = _shift_or(m.unknown(), math.ceil(self.mission.radius / h))
+        trav = m.seen & ~near_wall & ~near_unknown
+        # Keep the part connected to some robot (flood fill through traversable cells).
+        iy, ix, ok = m.cell(x)
+        reach = np.zeros_like(trav)
+        reach[iy[ok], ix[ok]] = True
+        reach &= trav
+        if not reach.any():
+            return trav
+        while True:
+            grown = _shift_or(reach, 1) & trav
+            if np.array_equal(grown, reach):
+                return reach
+            reach = grown
+
+    def _values(self, x: np.ndarray, block: np.ndarray) -> np.ndarray:
+        """(ny*nx,) planner value of each cell: 1 seen, w live unknown, 0 otherwise (see the docstring)."""
+        m = self.map
+        # Unknown cells the learned map says a robot sees now but its polygon did not cover are
+        # not free (or not observable): dead.
+        for i, p in enumerate(x):
+            r = float(self.ranges[i])
+            mk = self._rays[r].masks(m, block, p[None])[0].reshape(m.ny, m.nx)
+            self.dead |= mk & m.unknown() & (np.hypot(m.xc[None, :] - p[0], m.yc[:, None] - p[1]) < r - 2.0 * m.h)
+        free = m.seen & ~m.wall
+        open_ = m.unknown() & ~self.dead
+        live = _shift_or(free, 1) & open_
+        while True:  # unknown cells connected to seen free space through non-wall cells
+            grown = _shift_or(live, 1) & open_
+            if np.array_equal(grown, live):
+                break
+            live = grown
+        remaining = self.mission.free_area - m.seen_area
+        live_area = float(np.count_nonzero(live)) * m.h * m.h
+        if live_area <= 0.0:
+            w = 0.0
+        elif remaining > self.explore_until * self.mission.free_area:
+            w = 1.0
+        else:
+            w = max(0.0, min(1.0, remaining / live_area))
+        self.w = w
+        v = np.where(free, 1.0, np.where(live, w, np.where(m.wall, self.wall_value, 0.0)))
+        return v.reshape(-1).astype(np.float32)
+
+    def _cell_masks(self, r: float, block: np.ndarray, cells: np.ndarray) -> np.ndarray:
+        """Masks of the lattice cells for range r, reusing those no new blocking cell could change."""
+        m = self.map
+        keys = cells[:, 0] * m.nx + cells[:, 1]
+        cache = self._cache.setdefault(r, {})
+        out = np.zeros((len(cells), m.nx * m.ny), dtype=bool)
+        todo = [k for k, key in enumerate(keys.tolist()) if key not in cache]
+        have = [k for k in range(len(keys)) if k not in set(todo)]
+        for k in have:
+            out[k] = cache[int(keys[k])]
+        if todo:
+            t = np.array(todo)
+            fresh = self._rays[r].cell_masks(m, block, cells[t])
+            out[t] = fresh
+            for k, row in zip(t.tolist(), fresh):
+                cache[int(keys[k])] = row
+        return out
+
+    def _invalidate(self, block: np.ndarray) -> None:
+        """Drop cached masks that a cell which became blocking since the last plan can change.
+
+        Blocking a cell changes what a point sees only if that point saw the cell.
+        """
+        changed = np.flatnonzero((block & ~self._block_prev).reshape(-1))
+        self._block_prev = block.copy()
+        if len(changed) == 0:
+            return
+        for cache in self._cache.values():
+            stale = [key for key, row in cache.items() if row[changed].any()]
+            for key in stale:
+                del cache[key]
+
+    def _plan(self, x: np.ndarray, separation: float) -> None:
+        m = self.map
+        trav = self._traversable(x)
+        self._trav = trav
+        block = m.wall
+        self._invalidate(block)
+        values = self._values(x, block)
+        cells = np.argwhere(trav)  # (n, 2): iy, ix
+        if len(cells) == 0:
+            self.targets = x.copy() if self.targets is None else self.targets
+            return
+        spacing = max(0.5, math.sqrt(len(cells) * m.h * m.h / 350.0))
+        stride = max(1, round(spacing / m.h))
+        lattice = cells[(cells[:, 0] % stride == 0) & (cells[:, 1] % stride == 0)]
+        extra = np.concatenate([x] + ([self.targets] if self.targets is not None else []))
+        ey, ex, eok = m.cell(extra)
+        extra = extra[eok & trav[ey, ex]]
+        cand = np.concatenate([np.stack([m.xc[lattice[:, 1]], m.yc[lattice[:, 0]]], axis=1), extra])
+        masks = {}
+        for r, rays in self._rays.items():
+            masks[r] = np.concatenate([self._cell_masks(r, block, lattice), rays.masks(m, block, extra)])
+        sep = separation + 0.05
+        # Starts: greedy, and (to keep robots on their side when a mirror placement is
+        # as good) the old targets and the current positions.
+        starts: list[np.ndarray | None] = [None]
+        for s in (self.targets, x):
+            if s is not None:
+                sy, sx, sok = m.cell(s)
+                if np.all(sok & trav[sy, sx]):
+                    starts.append(s)
+        lam = self.travel_cost * self.mission.free_area / (m.h * m.h)  # cells of value per metre
+        new, new_val = self._place(cand, masks, values, block, trav, sep, starts, x, lam)
+        if self.targets is not None:
+            old_val = self._score(self.targets, values, block) - lam * float(np.sum(np.hypot(*(self.targets - x).T)))
+            if new_val <= old_val + 0.002 * abs(old_val):
+                new = self.targets
+        self.targets = self._assign(x, new, trav)
+
+    def _score(self, targets: np.ndarray, values: np.ndarray, block: np.ndarray) -> float:
+        cov = np.zeros(self.map.nx * self.map.ny, dtype=bool)
+        for i, p in enumerate(targets):
+            cov |= self._rays[float(self.ranges[i])].masks(self.map, block, p[None])[0]
+        return float(values[cov].sum())
+
+    def _place(self, cand: np.ndarray, masks: dict[float, np.ndarray], values: np.ndarray, block: np.ndarray, trav: np.ndarray, sep: float, starts: list[np.ndarray | None], x0: np.ndarray, lam: float) -> tuple[np.ndarray, float]:
+        """The best of several placements; returns (targets (M, 2), score in cells).
+
+        Each start (None: greedy, largest range first; an (M, 2) array: those
+        positions) is improved by coordinate ascent over the candidates, then by
+        pattern moves off the lattice. The score is J_hat (in cells) minus
+        ``lam`` per metre of straight-line travel from ``x0``, so of two
+        placements about as good the nearer wins.
+        """
+        fm = {r: mk.astype(np.float32) for r, mk in masks.items()}
+        best: tuple[np.ndarray, float] | None = None
+        for init in starts:
+            x, mk = self._greedy(cand, masks, fm, values, sep) if init is None else self._at(init, block)
+            x, mk = self._ascent(x, mk, cand, masks, fm, values, sep)
+            x, mk = self._pattern(x, mk, values, block, trav, sep)
+            total = float(values[np.logical_or.reduce(mk)].sum()) - lam * float(np.sum(np.hypot(*(x - x0).T)))
+            if best is None or total > best[1] + 1e-6:
+                best = (x, total)
+        assert best is not None
+        return best
+
+    def _at(self, x: np.ndarray, block: np.ndarray) -> tuple[np.ndarray, list[np.ndarray]]:
+        return x.copy(), [self._rays[float(self.ranges[i])].masks(self.map, block, p[None])[0] for i, p in enumerate(x)]
+
+    def _gains(self, i: int, x: np.ndarray, mk: list[np.ndarray], cand: np.ndarray, fm: dict[float, np.ndarray], values: np.ndarray, others: list[int], sep: float) -> np.ndarray:
+        """(C,) value robot i would add at each candidate given the robots ``others``; -inf if too close to one."""
+        cov = np.zeros_like(mk[0])
+        for j in others:
+            cov |= mk[j]
+        gain = fm[float(self.ranges[i])] @ (values * ~cov)
+        for j in others:
+            gain = np.where(np.sum((cand - x[j]) ** 2, axis=1) >= sep * sep, gain, -np.inf)
+        return gain
+
+    def _greedy(self, cand: np.ndarray, masks: dict[float, np.ndarray], fm: dict[float, np.ndarray], values: np.ndarray, sep: float) -> tuple[np.ndarray, list[np.ndarray]]:
+        M = len(self.ids)
+        x = np.zeros((M, 2))
+        mk = [np.zeros(self.map.nx * self.map.ny, dtype=bool) for _ in range(M)]
+        placed: list[int] = []
+        for i in np.argsort(-self.ranges, kind="stable").tolist():
+            k = int(np.argmax(self._gains(i, x, mk, cand, fm, values, placed, sep)))
+            x[i], mk[i] = cand[k], masks[float(self.ranges[i])][k]
+            placed.append(i)
+        return x, mk
+
+    def _ascent(self, x: np.ndarray, mk: list[np.ndarray], cand: np.ndarray, masks: dict[float, np.ndarray], fm: dict[float, np.ndarray], values: np.ndarray, sep: float) -> tuple[np.ndarray, list[np.ndarray]]:
+        """Coordinate ascent: each robot in turn to its best candidate given the others."""
+        M = len(self.ids)
+        x, mk = x.copy(), list(mk)
+        for _ in range(6):
+            improved = False
+            for i in np.argsort(-self.ranges, kind="stable").tolist():
+                others = [j for j in range(M) if j != i]
+                gain = self._gains(i, x, mk, cand, fm, values, others, sep)
+                k = int(np.argmax(gain))
+                cov = np.logical_or.reduce([mk[j] for j in others]) if others else np.zeros_like(mk[0])
+                if gain[k] > float(values[mk[i] & ~cov].sum()) + 1e-6:
+                    x[i], mk[i] = cand[k], masks[float(self.ranges[i])][k]
+                    improved = True
+            if not improved:
+                break
+        return x, mk
+
+    def _pattern(self, x: np.ndarray, mk: list[np.ndarray], values: np.ndarray, block: np.ndarray, trav: np.ndarray, sep: float) -> tuple[np.ndarray, list[np.ndarray]]:
+        """Pattern moves off the lattice: 8 directions, steps halving from 0.4 m to 0.1 m."""
+        M = len(self.ids)
+        x, mk = x.copy(), list(mk)
+        dirs = np.array([[1, 0], [-1, 0], [0, 1], [0, -1], [1, 1], [1, -1], [-1, 1], [-1, -1]], dtype=float)
+        dirs /= np.hypot(dirs[:, 0], dirs[:, 1])[:, None]
+        for h in (0.4, 0.2, 0.1):
+            for i in np.argsort(-self.ranges, kind="stable").tolist():
+                others = [j for j in range(M) if j != i]
+                cov = np.logical_or.reduce([mk[j] for j in others]) if others else np.zeros_like(mk[0])
+                here = float(values[mk[i] & ~cov].sum())
+                trial = x[i] + h * dirs
+                iy, ix, ok = self.map.cell(trial)
+                ok &= trav[iy, ix]
+                for j in others:
+                    ok &= np.sum((trial - x[j]) ** 2, axis=1) >= sep * sep
+                if not ok.any():
+                    continue
+                tm = self._rays[float(self.ranges[i])].masks(self.map, block, trial[ok])
+                gains = (tm & ~cov[None]).astype(np.float32) @ values
+                k = int(np.argmax(gains))
+                if gains[k] > here + 1e-6:
+                    x[i], mk[i] = trial[ok][k], tm[k]
+        return x, mk
+
+    def _assign(self, x: np.ndarray, targets: np.ndarray, trav: np.ndarray) -> np.ndarray:
+        """Permute targets among robots of equal range to shorten the summed path; compute navigation fields."""
+        m = self.map
+        M = len(self.ids)
+        ty, tx, _ = m.cell(targets)
+        fields = [_geodesic(trav, (int(ty[j]), int(tx[j]))) for j in range(M)]
+        ry, rx, _ = m.cell(x)
+        cost = np.array([[fields[j][ry[i], rx[i]] if np.isfinite(fields[j][ry[i], rx[i]]) else 1e6 + np.hypot(*(x[i] - targets[j])) for j in range(M)] for i in range(M)])
+        perm = np.arange(M)
+        improved = True
+        while improved:  # pairwise swaps among equal ranges until none helps
+            improved = False
+            for a in range(M):
+                for b in range(a + 1, M):
+                    if self.ranges[a] != self.ranges[b]:
+                        continue
+                    now = cost[a, perm[a]] + cost[b, perm[b]]
+                    swap = cost[a, perm[b]] + cost[b, perm[a]]
+                    if swap < now - 1e-9:
+                        perm[a], perm[b] = perm[b], perm[a]
+                        improved = True
+        self._fields = [fields[perm[i]] for i in range(M)]
+        self._best_d = np.full(M, np.inf)
+        self._stall = np.zeros(M, dtype=int)
+        return targets[perm].copy()
+
+    # --- motion -------------------------------------------------------------------------
+
+    def _phi(self, i: int, pts: np.ndarray) -> np.ndarray:
+        """Navigation function of robot i at ``pts`` ((n, 2) metres): geodesic metres to its target."""
+        f = self._fields[i]
+        assert f is not None and self.targets is not None
+        iy, ix, ok = self.map.cell(pts)
+        d = f[iy, ix] * self.map.h
+        # Within the target's cell, and as a tie-break, straight-line distance.
+        e = np.hypot(*(pts - self.targets[i]).T)
+        return np.where(ok, d + 1e-3 * e, np.inf) + np.where(d == 0, e, 0.0)
+
+    def _move(self, step: int, x: np.ndarray, feasible: Feasibility) -> np.ndarray:
+        assert self.targets is not None
+        M = len(x)
+        out = x.copy()
+        sep2 = feasible.separation**2
+        n_dir = 24
+        th = 2.0 * math.pi * np.arange(n_dir) / n_dir
+        ring = np.stack([np.cos(th), np.sin(th)], axis=1)
+        for i in range(M):
+            t = self.targets[i]
+            d_t = float(np.hypot(*(t - x[i])))
+            blocked = [j for j in range(M) if j != i and self._stall[j] > _STALLED and np.hypot(*(x[j] - x[i])) < _MAKE_WAY]
+            if d_t < _MAKE_WAY and blocked:
+                # Parked near its target next to a robot that cannot get past (a door): make way.
+                pts = x[i] + self.max_step * ring
+                ok = feasible.robot_ok(i, pts)
+                others = np.concatenate([out[:i], x[i + 1 :]])
+                d2 = np.sum((pts[:, None, :] - others[None, :, :]) ** 2, axis=2) if len(others) else np.full((len(pts), 1), np.inf)
+                ok &= np.all(d2 >= sep2, axis=1)
+                ok &= np.isfinite(self._phi(i, pts))
+                if ok.any():
+                    far = np.min(np.sum((pts[:, None, :] - x[blocked][None, :, :]) ** 2, axis=2), axis=1)
+                    out[i] = pts[int(np.argmax(np.where(ok, far, -np.inf)))]
+                continue
+            if d_t < 1e-6:
+                continue
+            cand = [t[None]] if d_t <= self.max_step else []
+            phi_here = float(self._phi(i, x[i][None])[0])
+            if phi_here < self._best_d[i] - 0.05:
+                self._best_d[i] = phi_here
+                self._stall[i] = 0
+            else:
+                self._stall[i] += 1
+            steps = [self.max_step, 0.5 * self.max_step, 0.25 * self.max_step]
+            for s in steps:
+                cand.append(x[i] + s * ring)
+            pts = np.concatenate(cand)
+            ok = feasible.robot_ok(i, pts)
+            # Separation from decided robots' proposals and undecided robots' current positions.
+            others = np.concatenate([out[:i], x[i + 1 :]])
+            if len(others):
+                d2 = np.sum((pts[:, None, :] - others[None, :, :]) ** 2, axis=2)
+                ok &= np.all(d2 >= sep2, axis=1)
+            if not ok.any():
+                continue
+            if self._stall[i] > 10:
+                # No progress for a while: a random feasible sidestep, then try again.
+                g = stream(self.mission.seed, "explore", robot=self.ids[i], step=step)
+                idx = np.flatnonzero(ok)
+                out[i] = pts[int(idx[g.integers(0, len(idx))])]
+                self._stall[i] = 6
+                continue
+            score = self._phi(i, pts)
+            score = np.where(ok, score, np.inf)
+            k = int(np.argmin(score))
+            if np.isfinite(score[k]) and score[k] < phi_here - 1e-9 or not np.isfinite(phi_here) and np.isfinite(score[k]):
+                out[i] = pts[k]
+            elif len(others):
+                # Blocked by a robot: step aside (away from the nearest one) without losing
+                # more than ``_YIELD`` metres of progress, so two robots facing each other pass.
+                near = np.min(np.sum((pts[:, None, :] - others[None, :, :]) ** 2, axis=2), axis=1)
+                here_near = float(np.min(np.sum((others - x[i]) ** 2, axis=1)))
+                if here_near < (3.0 * feasible.separation + self.max_step) ** 2:
+                    side = ok & (score < phi_here + _YIELD) & (near > here_near + 1e-9)
+                    if side.any():
+                        out[i] = pts[int(np.argmax(np.where(side, near, -np.inf)))]
+        if not feasible(out[None])[0]:
+            return x.copy()
+        return out
+
+
+def _cross(a: np.ndarray) -> np.ndarray:
+    """4-neighbour dilation of ``a`` ((ny, nx) bool), so rays cannot slip between diagonal wall cells."""
+    out = a.copy()
+    out[1:] |= a[:-1]
+    out[:-1] |= a[1:]
+    out[:, 1:] |= a[:, :-1]
+    out[:, :-1] |= a[:, 1:]
+    return out
+

@@ -1,0 +1,140 @@
+"""Explorer: map-free, deterministic, within the motion limit, better than CAO where CAO gets stuck."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from coordinator import explore
+from coordinator.explore import Explorer, LearnedMap
+from swarm.domain.feasibility import Feasibility
+from swarm.domain.optimizer import make_optimizer
+from swarm.domain.geometry import visibility_polygon
+from swarm.domain.scenario import Mission, SensorSettings, load_scenario
+from swarm.app.sim import simulate
+
+
+def _readings(name: str, x: np.ndarray) -> list[np.ndarray]:
+    sc = load_scenario(name)
+    world = sc.world()
+    return [visibility_polygon(world, p, r) for p, r in zip(x, sc.ranges)]
+
+
+def _drive(opt: Explorer, name: str, steps: int) -> list[np.ndarray]:
+    """Run ``opt`` with exact sensing (the test holds the World, the optimizer never does)."""
+    sc = load_scenario(name)
+    x = sc.starts.copy()
+    out = []
+    for k in range(steps):
+        polys = _readings(name, x)
+        f = Feasibility.for_mission(polys, opt.mission)
+        x_next = opt.propose(k, x, f)
+        out.append(x_next)
+        x = x_next
+    return out
+
+
+def test_registered_and_built_from_a_mission_only() -> None:
+    mission = load_scenario("obstacles5").mission()
+    opt = make_optimizer(dataclasses.replace(mission, optimizer=dataclasses.replace(mission.optimizer, algorithm="explore")))
+    assert isinstance(opt, Explorer)
+    assert isinstance(mission, Mission) and not hasattr(mission, "obstacles")
+
+
+def test_same_inputs_give_identical_proposals() -> None:
+    mission = load_scenario("obstacles3").mission()
+    a = _drive(Explorer(mission), "obstacles3", 40)
+    b = _drive(Explorer(mission), "obstacles3", 40)
+    assert all(np.array_equal(p, q) for p, q in zip(a, b))
+
+
+def test_works_from_a_mission_and_polygons_alone(monkeypatch: pytest.MonkeyPatch) -> None:
+    sc = load_scenario("obstacles5")
+    world = sc.world()
+    x = sc.starts
+    polys = [visibility_polygon(world, p, r) for p, r in zip(x, sc.ranges)]
+    mission = Mission(
+        name="by-hand",
+        seed=3,
+        robots=sc.robots,
+        optimizer=sc.optimizer,
+        radius=sc.radius,
+        free_area=world.area,
+        bounds=(0.0, 0.0, 20.0, 20.0),
+    )
+
+    def no_map(*args: object, **kwargs: object) -> None:
+        pytest.fail("Explorer touched the map")
+
+    # From here on any use of the map model fails the test.
+    monkeypatch.setattr("swarm.domain.geometry.World.__init__", no_map)
+    monkeypatch.setattr("swarm.domain.geometry.visibility_polygon", no_map)
+    monkeypatch.setattr("swarm.domain.scenario.Scenario.world", no_map)
+    opt = Explorer(mission)
+    y = opt.propose(0, x, Feasibility.for_mission(polys, mission))
+    assert y.shape == x.shape and not np.array_equal(y, x)
+    assert not hasattr(explore, "World") and not hasattr(explore, "visibility_polygon")
+
+
+@pytest.mark.parametrize("noise", [0.0, 0.05])
+def test_motion_limit_and_feasibility_on_every_step(noise: float) -> None:
+    sc = load_scenario("obstacles5")
+    sc = dataclasses.replace(sc, sensor=SensorSettings(noise, noise)).replace(algorithm="explore", iterations=60)
+    seen: list[tuple[np.ndarray, Feasibility, np.ndarray]] = []
+    original = Explorer.propose
+
+    def spy(self: Explorer, step: int, positions: np.ndarray, feasible: Feasibility) -> np.ndarray:
+        out = original(self, step, positions, feasible)
+        seen.append((positions.copy(), feasible, out.copy()))
+        return out
+
+    Explorer.propose = spy  # type: ignore[method-assign]
+    try:
+        simulate(sc)
+    finally:
+        Explorer.propose = original  # type: ignore[method-assign]
+    assert len(seen) == 60
+    moved = 0
+    for x, f, y in seen:
+        step = np.hypot(*(y - x).T)
+        assert np.all(step <= 0.25 + 1e-9)
+        if not np.array_equal(x, y):
+            moved += 1
+            assert f(y[None])[0]
+    assert moved > 40
+
+
+def test_learned_map_tells_walls_from_arcs_and_shadows() -> None:
+    world = load_scenario("obstacles3").world()
+    m = LearnedMap((0.0, 0.0, 20.0, 20.0), 0.2)
+    p = np.array([2.0, 5.0])
+    m.add(p, visibility_polygon(world, p, 7.0), 7.0)
+    iy, ix, _ = m.cell(np.array([[4.0, 5.0], [2.0, 9.5], [8.3, 5.0], [0.05, 5.0], [2.0, 11.9]]))
+    assert m.wall[iy[0], ix[0]]  # the obstacle's west face, 2 m away
+    assert not m.wall[iy[1], ix[1]] and m.seen[iy[1], ix[1]]  # in the open, inside the range
+    assert not m.seen[iy[2], ix[2]] and not m.wall[iy[2], ix[2]]  # in the obstacle's shadow
+    assert m.wall[iy[3], ix[3]]  # the west boundary
+    assert not m.wall[iy[4], ix[4]]  # on the range arc: no evidence of a wall
+
+
+def test_for_team_keeps_the_map() -> None:
+    sc = load_scenario("obstacles5")
+    mission = sc.mission()
+    opt = Explorer(mission)
+    _drive(opt, "obstacles5", 20)
+    smaller = dataclasses.replace(mission, robots=mission.robots[1:])
+    sub = opt.for_team(smaller)
+    assert sub.ids == tuple(r.id for r in mission.robots[1:])
+    assert np.array_equal(sub.map.seen, opt.map.seen) and sub.map.seen is not opt.map.seen
+    x = sc.starts[1:]
+    y = sub.propose(20, x, Feasibility.for_mission(_readings("obstacles5", sc.starts)[1:], smaller))
+    assert y.shape == (4, 2)
+
+
+def test_beats_cao_on_obstacles3() -> None:
+    sc = load_scenario("obstacles3").replace(iterations=200)
+    J_explore = simulate(sc.replace(algorithm="explore")).J[-1]
+    J_cao = simulate(sc.replace(algorithm="cao")).J[-1]
+    assert J_explore > 0.5 > J_cao + 0.05  # the oracle reaches 0.524, CAO about 0.40
