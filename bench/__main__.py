@@ -1,4 +1,4 @@
-"""``python -m bench runtime`` or ``python -m bench quality [--quick]``: measure, then write bench/results/<name>.json and .md."""
+"""``python -m bench runtime`` or ``python -m bench quality [--quick] [--environments ...]``: measure, then write bench/results/<name>.json and .md."""
 
 from __future__ import annotations
 
@@ -16,8 +16,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--startup-timeout", type=float, default=90.0, help="seconds from launch to the coordinator's ready (default 90)")
     p.add_argument("--keep", default=None, metavar="DIR", help="keep every run's recording and logs here (default: kept only if a run fails)")
     p.add_argument("--out", default="bench/results")
-    q = sub.add_parser("quality", help="coverage J of CAO, SPSA, hybrid and baseline against an offline oracle")
-    q.add_argument("--quick", action="store_true", help="2 seeds, 150 steps, convex only, a cheap oracle (default --out bench/results/quick)")
+    q = sub.add_parser("quality", help="coverage J of explore, CAO, hybrid and SPSA against an offline oracle, on the built-ins and the held-out generated set")
+    q.add_argument("--quick", action="store_true", help="2 seeds, 150 steps, convex and office0, explore and CAO, a cheap oracle (default --out bench/results/quick)")
+    q.add_argument("--environments", metavar="NAMES", help="comma-separated: built-in names and/or generated FAMILY+SEED, e.g. office101,hall3 (default: built-ins + the test set)")
+    q.add_argument("--seeds", metavar="N,N", help="run seeds (default 1,2,3)")
     q.add_argument("--workers", type=int, default=2, help="worker processes (default 2; 1 runs everything in this process)")
     q.add_argument("--out", default=None, help="output directory (default bench/results)")
     args = parser.parse_args(argv)
@@ -37,10 +39,20 @@ def main(argv: list[str] | None = None) -> int:
         from bench import quality
 
         command = " ".join(["python -m bench", *(sys.argv[1:] if argv is None else argv)])
+        chosen: dict[str, object] = {}
+        if args.environments:
+            chosen["scenarios"] = envs = [e for e in args.environments.split(",") if e]
+            for e in envs:
+                try:
+                    quality.family_of(e)
+                except ValueError as exc:
+                    parser.error(f"--environments: {exc}")
+        if args.seeds:
+            chosen["seeds"] = [int(s) for s in args.seeds.split(",") if s]
         if args.quick:
-            quality.run(**quality.QUICK, workers=args.workers, out=args.out or "bench/results/quick", command=command)
+            quality.run(**{**quality.QUICK, **chosen}, workers=args.workers, out=args.out or "bench/results/quick", command=command)
         else:
-            quality.run(workers=args.workers, out=args.out or "bench/results", command=command)
+            quality.run(**chosen, workers=args.workers, out=args.out or "bench/results", command=command)
     return 0
 
 

@@ -80,6 +80,7 @@ __all__ = ["Explorer", "LearnedMap"]
 
 _SHADOW_SIN = 1e-6  # |sin| of the angle between an edge and the ray to its end below which it is a shadow edge
 _ARC_SLACK = 0.25  # an edge whose ends are both within this of r_i (metres) is part of the range arc
+_OFF_GRID = 1e4  # metres: navigation value of a point the geodesic field does not reach
 _STALLED = 3  # steps without progress after which a robot counts as blocked
 _MAKE_WAY = 1.2  # metres: a robot parked this close to a blocked one moves away from it
 _YIELD = 0.3  # metres of progress a blocked robot may give up to step aside
@@ -574,7 +575,7 @@ class Explorer:
                         improved = True
         self._fields = [fields[perm[i]] for i in range(M)]
         self._best_d = np.full(M, np.inf)
-        self._stall = np.zeros(M, dtype=int)
+        # The stall counters survive re-plans (a plan every 8 steps must not hide a stuck robot).
         return targets[perm].copy()
 
     # --- motion -------------------------------------------------------------------------
@@ -587,6 +588,9 @@ class Explorer:
         d = f[iy, ix] * self.map.h
         # Within the target's cell, and as a tie-break, straight-line distance.
         e = np.hypot(*(pts - self.targets[i]).T)
+        # Off the traversable set (e.g. a start in a corner that noise made look tight): head
+        # straight for the target; any finite geodesic value is lower than this.
+        d = np.where(np.isfinite(d), d, _OFF_GRID + e)
         return np.where(ok, d + 1e-3 * e, np.inf) + np.where(d == 0, e, 0.0)
 
     def _move(self, step: int, x: np.ndarray, feasible: Feasibility) -> np.ndarray:
