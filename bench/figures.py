@@ -3,7 +3,7 @@
 One noiseless ``swarm sim`` per controller on a generated office (default
 ``office100``, from the held-out set), then a figure: per controller, the
 region the team has seen by a few steps (the union of every visibility polygon
-reported so far, darker = earlier), each robot's trajectory in its own colour,
+reported so far; darker = seen earlier), each robot's trajectory in its own colour,
 and the area monitored at the end; and J over the steps for both. The polygons
 are recomputed from the recorded true positions, which for a noiseless run is
 exactly what the robots reported.
@@ -24,7 +24,8 @@ from swarm.domain.scenario import Scenario
 
 __all__ = ["exploration_figure"]
 
-SNAPSHOTS = (25, 75, 150)
+SNAPSHOTS = (50, 150)
+SHADES = ("#deebf7", "#9ecae1", "#4292c6")  # seen by the end, by step 150, by step 50
 
 
 def _union(polys: list[np.ndarray]) -> shapely.Geometry:
@@ -48,14 +49,18 @@ def _panel(ax, sc: Scenario, res: SimResult, label: str) -> None:  # type: ignor
     world = sc.world()
     pos = np.array(res.positions)  # (K, M, 2)
     K = len(pos)
+    # The region seen by each snapshot step: the latest (largest) drawn first and lightest.
+    snaps = [k for k in SNAPSHOTS if k < K] + [K]
     seen: list[np.ndarray] = []
-    shades = ["#c6dbef", "#9ecae1", "#6baed6"]
+    regions = []
     last = 0
-    for snap, shade in zip([s for s in SNAPSHOTS if s < K], shades):
+    for snap in snaps:
         for k in range(last, snap, 2):
             seen += [visibility_polygon(world, p, r) for p, r in zip(pos[k], sc.ranges)]
         last = snap
-        _fill(ax, _union(seen), fc=shade, ec="none", zorder=1)
+        regions.append(_union(seen))
+    for region, shade in zip(reversed(regions), SHADES[-len(regions):]):
+        _fill(ax, region, fc=shade, ec="none", zorder=1)
     final = _union([visibility_polygon(world, p, r) for p, r in zip(pos[-1], sc.ranges)])
     _fill(ax, final, fc="#fdae6b", ec="#e6550d", lw=0.6, alpha=0.8, zorder=2)
     for o in sc.obstacles:
@@ -86,7 +91,8 @@ def exploration_figure(env: str = "office100", *, algorithms: tuple[str, ...] = 
     axes = fig.subplots(1, len(algorithms) + 1, gridspec_kw={"width_ratios": [1.3] * len(algorithms) + [1]})
     for ax, (a, res) in zip(axes, runs.items()):
         _panel(ax, sc, res, a)
-    legend = [Patch(fc=c, label=f"seen by step {s}") for s, c in zip(SNAPSHOTS, ["#c6dbef", "#9ecae1", "#6baed6"])]
+    legend = [Patch(fc=SHADES[2], label=f"seen by step {SNAPSHOTS[0]}"), Patch(fc=SHADES[1], label=f"seen by step {SNAPSHOTS[1]}")]
+    legend += [Patch(fc=SHADES[0], label=f"seen by step {iterations}")]
     legend += [Patch(fc="#fdae6b", ec="#e6550d", label="monitored at the end"), Patch(fc="0.25", label="walls (unknown to the controllers)")]
     axes[0].legend(handles=legend, loc="upper center", bbox_to_anchor=(0.5, -0.02), ncol=3, fontsize=7, frameon=False)
     axj = axes[-1]
