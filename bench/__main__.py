@@ -3,10 +3,24 @@
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 
 
+def _interrupt(signum: int, frame: object) -> None:
+    raise KeyboardInterrupt(f"signal {signum}")
+
+
 def main(argv: list[str] | None = None) -> int:
+    # SIGTERM unwinds like Ctrl-C, so a worker pool's context manager terminates its workers.
+    old = signal.signal(signal.SIGTERM, _interrupt)
+    try:
+        return _main(argv)
+    finally:
+        signal.signal(signal.SIGTERM, old)
+
+
+def _main(argv: list[str] | None) -> int:
     parser = argparse.ArgumentParser(prog="python -m bench")
     sub = parser.add_subparsers(dest="which", required=True)
     p = sub.add_parser("runtime", help="swarm run vs swarm sim per-step time, and scaling with robot processes")
@@ -19,7 +33,7 @@ def main(argv: list[str] | None = None) -> int:
     q = sub.add_parser("quality", help="coverage J of explore, CAO, hybrid and SPSA against an offline oracle, on the built-ins and the held-out generated set")
     q.add_argument("--quick", action="store_true", help="2 seeds, 150 steps, convex and office0, explore and CAO, a cheap oracle (default --out bench/results/quick)")
     q.add_argument("--environments", metavar="NAMES", help="comma-separated: built-in names and/or generated FAMILY+SEED, e.g. office101,hall3 (default: built-ins + the test set)")
-    q.add_argument("--seeds", metavar="N,N", help="run seeds (default 1,2,3)")
+    q.add_argument("--seeds", metavar="N,N", help="run seeds (default 1,2)")
     q.add_argument("--workers", type=int, default=2, help="worker processes (default 2; 1 runs everything in this process)")
     q.add_argument("--out", default=None, help="output directory (default bench/results)")
     args = parser.parse_args(argv)
