@@ -7,6 +7,8 @@ and ``Recording.complete`` is False.
 
 from __future__ import annotations
 
+import struct
+
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -83,7 +85,7 @@ def read_recording(path: str | Path) -> Recording:
                         rec.metadata[record.name] = dict(record.metadata)
                     elif type(record).__name__ == "Footer":
                         saw_footer = True
-            except (McapError, EOFError, ValueError, OSError) as exc:
+            except (McapError, EOFError, ValueError, OSError, struct.error) as exc:  # struct.error: a record cut inside a field
                 if not rec.messages and not channels:
                     raise LogError(f"{p}: not a readable MCAP file: {exc}") from exc
             rec.bytes_read = f.tell()

@@ -101,6 +101,21 @@ def test_a_recording_cut_short_still_replays(cli, convex150, tmp_path):
     assert not rec.complete and 0 < len(rec.messages) < len(read_recording(out / "run.mcap").messages)
 
 
+def test_a_recording_cut_anywhere_reads_up_to_the_cut_or_fails_cleanly(convex150, tmp_path):
+    from swarm.domain.errors import LogError
+
+    _, out = convex150
+    data = (out / "run.mcap").read_bytes()
+    cut = tmp_path / "cut.mcap"
+    for n in range(0, len(data), max(1, len(data) // 300)):  # inside headers, chunks, message indexes, the summary
+        cut.write_bytes(data[:n])
+        try:
+            rec = read_recording(cut)
+        except LogError:
+            continue  # nothing readable yet: a clear error, never a traceback
+        assert not rec.complete
+
+
 def test_report_writes_a_figure_from_mcap_and_from_summary(cli, convex150, tmp_path):
     _, out = convex150
     for src, name in ((out / "run.mcap", "a.png"), (out / "summary.json", "b.png")):
