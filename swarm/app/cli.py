@@ -124,11 +124,7 @@ def scenarios_main() -> list[dict[str, object]]:
 
 def _algorithms_line() -> str:
     """The installed optimizers, with where each third-party one comes from."""
-    names = optimizer_names()
-    return ", ".join(n if describe(n).startswith(BUILTIN_PREFIXES) else f"{n} [{describe(n)}]" for n in names)
-
-
-BUILTIN_PREFIXES = ("coordinator.",)
+    return ", ".join(f"{n} [{where}]" if (where := describe(n)) else n for n in optimizer_names())
 
 
 # --- argparse ---------------------------------------------------------------------

@@ -20,6 +20,7 @@ from swarm.domain.errors import SwarmError
 __all__ = ["ENTRY_POINT_GROUP", "UnknownOptimizer", "optimizer_names", "describe", "load_factory"]
 
 ENTRY_POINT_GROUP = "swarm.optimizers"
+_OWN_DISTRIBUTION = "swarm-coverage"  # this project: its entry points are the built-ins
 
 
 class UnknownOptimizer(SwarmError):
@@ -45,9 +46,11 @@ def optimizer_names() -> list[str]:
 
 
 def describe(name: str) -> str:
-    """Where ``name`` comes from: ``"module:attr (distribution version)"``."""
+    """Where a third-party ``name`` comes from, ``"module:attr (distribution version)"``; ``""`` for a built-in."""
     ep = _entry_points()[name]
     dist = ep.dist
+    if dist is not None and dist.name == _OWN_DISTRIBUTION:
+        return ""
     return f"{ep.value} ({dist.name} {dist.version})" if dist is not None else ep.value
 
 

@@ -13,13 +13,14 @@ import pytest
 class Proc:
     """A `python -m swarm ...` child whose output is collected as it comes."""
 
-    def __init__(self, args: list[str], cwd: Path | None) -> None:
+    def __init__(self, args: list[str], cwd: Path | None, env: dict[str, str] | None = None) -> None:
         self.popen = subprocess.Popen(
             [sys.executable, "-m", "swarm", *args],
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
             text=True,
             cwd=cwd,
+            env=env,
             start_new_session=True,
         )
         self.pid = self.popen.pid
@@ -73,13 +74,13 @@ class Cli:
     def __init__(self) -> None:
         self.procs: list[Proc] = []
 
-    def start(self, *args: str, cwd: Path | None = None) -> Proc:
-        p = Proc(list(args), cwd)
+    def start(self, *args: str, cwd: Path | None = None, env: dict[str, str] | None = None) -> Proc:
+        p = Proc(list(args), cwd, env)
         self.procs.append(p)
         return p
 
-    def run(self, *args: str, timeout: float = 180, cwd: Path | None = None) -> subprocess.CompletedProcess[str]:
-        p = self.start(*args, cwd=cwd)
+    def run(self, *args: str, timeout: float = 180, cwd: Path | None = None, env: dict[str, str] | None = None) -> subprocess.CompletedProcess[str]:
+        p = self.start(*args, cwd=cwd, env=env)
         p.wait(timeout)
         return subprocess.CompletedProcess(p.popen.args, p.returncode, p.stdout, p.stderr)
 

@@ -32,17 +32,13 @@ def plugin_env(tmp_path_factory: pytest.TempPathFactory) -> dict[str, str]:
     return {**os.environ, "PYTHONPATH": os.pathsep.join([str(target), os.environ.get("PYTHONPATH", "")])}
 
 
-def _swarm(args: list[str], env: dict[str, str], cwd: Path) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "swarm", *args], capture_output=True, text=True, env=env, cwd=cwd, timeout=300)
-
-
-def test_installed_plugin_runs_in_sim_run_and_replay_check(plugin_env: dict[str, str], tmp_path: Path) -> None:
-    listed = _swarm(["sim", "--help"], plugin_env, tmp_path)
+def test_installed_plugin_runs_in_sim_run_and_replay_check(cli, plugin_env: dict[str, str], tmp_path: Path) -> None:
+    listed = cli.run("sim", "--help", env=plugin_env, cwd=tmp_path, timeout=300)
     assert "hillclimb" in listed.stdout
 
-    sim = _swarm(["sim", "convex", "--algorithm", "hillclimb", "--iterations", "40", "--seed", "2", "--out", "sim", "--quiet"], plugin_env, tmp_path)
+    sim = cli.run("sim", "convex", "--algorithm", "hillclimb", "--iterations", "40", "--seed", "2", "--out", "sim", "--quiet", env=plugin_env, cwd=tmp_path, timeout=300)
     assert sim.returncode == 0, sim.stderr
-    run = _swarm(["run", "convex", "--algorithm", "hillclimb", "--iterations", "40", "--seed", "2", "--out", "run", "--quiet"], plugin_env, tmp_path)
+    run = cli.run("run", "convex", "--algorithm", "hillclimb", "--iterations", "40", "--seed", "2", "--out", "run", "--quiet", env=plugin_env, cwd=tmp_path, timeout=300)
     assert run.returncode == 0, run.stderr
 
     s_sim = json.loads((tmp_path / "sim" / "summary.json").read_text())
@@ -51,22 +47,22 @@ def test_installed_plugin_runs_in_sim_run_and_replay_check(plugin_env: dict[str,
     assert s_run["J"] == s_sim["J"]  # the same J sequence, bit for bit, in one process and in six
     assert s_run["J"][-1] > s_run["J"][0] + 0.08  # and it does climb (at most 0.25 m per robot per step)
 
-    check = _swarm(["replay", "run/run.mcap", "--check"], plugin_env, tmp_path)
+    check = cli.run("replay", "run/run.mcap", "--check", env=plugin_env, cwd=tmp_path, timeout=300)
     assert check.returncode == 0, check.stdout + check.stderr
     assert check.stdout.strip() == "verified 40 steps"
 
 
-def test_without_the_plugin_the_name_is_refused_listing_the_installed_ones(plugin_env: dict[str, str], tmp_path: Path) -> None:
+def test_without_the_plugin_the_name_is_refused_listing_the_installed_ones(cli, plugin_env: dict[str, str], tmp_path: Path) -> None:
     from swarm.domain import optimizer_names
 
     if "hillclimb" in optimizer_names():
         pytest.skip("swarm-hillclimb is installed in this environment too (pip install ./examples/swarm-hillclimb)")
     bare = {k: v for k, v in plugin_env.items() if k != "PYTHONPATH"}
-    res = _swarm(["sim", "convex", "--algorithm", "hillclimb", "--quiet"], bare, tmp_path)
+    res = cli.run("sim", "convex", "--algorithm", "hillclimb", "--quiet", env=bare, cwd=tmp_path, timeout=300)
     assert res.returncode == 2
     assert "invalid choice: 'hillclimb'" in res.stderr and "'cao'" in res.stderr
     toml = tmp_path / "hc.toml"
     toml.write_text('[environment]\nboundary = [[0,0],[8,0],[8,8],[0,8]]\n[[robots]]\nstart = [1, 1]\nrange = 3\n[optimizer]\nalgorithm = "hillclimb"\n')
-    res = _swarm(["sim", str(toml), "--quiet"], bare, tmp_path)
+    res = cli.run("sim", str(toml), "--quiet", env=bare, cwd=tmp_path, timeout=300)
     assert res.returncode == 2 and "Traceback" not in res.stderr
     assert "optimizer.algorithm: unknown algorithm 'hillclimb' (installed: baseline, cao, " in res.stderr
