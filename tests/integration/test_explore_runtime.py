@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import signal
 from pathlib import Path
@@ -18,9 +17,10 @@ pytestmark = pytest.mark.integration
 
 def test_explore_run_is_sim_bit_for_bit_and_replay_verifies(cli, tmp_path: Path) -> None:
     # With pose and range noise, so the learned map is built from imperfect polygons.
-    sc = dataclasses.replace(load_scenario("obstacles3"), sensor=SensorSettings(0.05, 0.05))
     toml = tmp_path / "noisy3.toml"
     toml.write_text(load_scenario("obstacles3").text + "\n[sensor]\npose_noise = 0.05\nrange_noise = 0.05\n")
+    sc = load_scenario(toml)  # the file the processes load, so sim and run start from one scenario
+    assert sc.sensor == SensorSettings(0.05, 0.05)
     out = tmp_path / "run"
     run = cli.run("run", str(toml), "--algorithm", "explore", "--iterations", "120", "--seed", "2", "--out", str(out), "--quiet", timeout=600)
     assert run.returncode == 0, run.stderr
