@@ -27,11 +27,14 @@ free (that is what drives exploration); once the seen area is close to A the
 unknown cells left are mostly obstacle, and lose their value.
 
 Planning (at the first step, then every ``replan`` = 8 steps if the map grew by
-more than 0.2% of A, or every 32 steps on any change):
+more than 0.2% of A, every 32 steps on any change, once when every robot has
+arrived, and every 16 steps while nothing changes):
 
 1. Traversable cells: seen, at least radius + margin (0.1 m + 3 pose-noise
-   std) from wall cells and at least radius from unknown cells, connected to
-   a robot.
+   std) from *solid* cells and at least radius from unknown cells, connected
+   to a robot. A wall cell is solid if more polygons had a wall edge through
+   it than held its centre: range noise smears a wall edge over the free cells
+   in front of the wall, which would otherwise close the doors.
 2. Candidates: about 350 traversable cells on a lattice, plus the robots and
    the old targets. The learned visibility V(p, r) is ray-cast on the grid
    (2 pi r / 0.7h rays sampled every h/2; a ray stops at the edge of the grid
@@ -40,14 +43,26 @@ more than 0.2% of A, or every 32 steps on any change):
    from them.
 3. Placement: maximise  S(x) = J_hat(x) - c_travel * sum_i |x_i - x_i(now)|,
    J_hat(x) = sum_c v_c [c in U_i V(x_i, r_i)] (cells of h^2; wall cells
-   count 1/2), from three starts: greedy (largest range first, each robot at
-   the candidate adding most), the old targets, the current positions. Each is
+   count 1/2), from four starts: greedy (largest range first, each robot at
+   the candidate adding most; when the map has not changed since the last
+   plan, each robot at one of its 4 best candidates, drawn from the
+   ``"explore"`` stream (step), so the search goes on while the team stands),
+   the old targets, the current positions, and the best configuration
+   measured so far (J from the reported polygons, in ``observe``). Each is
    improved by coordinate ascent over the candidates (each robot to its best
    candidate given the others) and then pattern moves of 0.4, 0.2, 0.1 m.
-   Targets keep ``separation`` + 0.05 m apart. The new plan replaces the old
-   one only if S is higher by 0.2% (no thrashing); robots of equal range are
-   then matched to targets by pairwise swaps that shorten the summed path.
-4. Motion: a navigation function phi_i (8-connected geodesic distance to the
+   Targets keep ``separation`` + 0.05 m apart.
+4. Choice: the new placement, the old targets and the best measured
+   configuration are compared by the coverage they give summed over the steps
+   left in the mission, (T * J_now + (left - T) * J_hat) / left - c_travel *
+   path, with T the slowest robot's geodesic travel time (a robot off the
+   traversable set starts from the nearest traversable cell) and J_now what
+   the team sees now on known cells: a journey that cannot pay back before
+   the end is not started, and a plan that did not pay off is undone. The
+   choice replaces the old targets only if higher by 0.2% (no thrashing);
+   robots of equal range are then matched to targets by pairwise swaps that
+   shorten the summed path.
+5. Motion: a navigation function phi_i (8-connected geodesic distance to the
    target over traversable cells, by repeated relaxation) per target. Each step
    robot i moves to the point of rings of radius max_step, max_step/2,
    max_step/4 around x_i (or straight onto the target when within max_step)
@@ -59,8 +74,15 @@ more than 0.2% of A, or every 32 steps on any change):
    A robot blocked by another steps aside (giving up at most 0.3 m of phi);
    one parked within 1.2 m of a robot blocked for 3 steps moves away from it
    (doors); one that made no progress for 10 steps takes a random feasible
-   sidestep drawn from the ``"explore"`` stream (robot id, step). Nothing else
-   is random, so the same inputs give the same proposals bit for bit.
+   sidestep drawn from the ``"explore"`` stream (robot id, step).
+6. Refinement on measured J: once every robot stands at its target, one robot
+   per step (in turn) tries a move of up to max_step in a direction drawn from
+   the ``"explore"`` stream (robot id, step), the others at the refined
+   configuration; the J measured there next step is kept if higher by more
+   than the noise allows (0.06 * pose-noise std). A new plan that changes the
+   targets starts the refinement afresh.
+
+Nothing else is random, so the same inputs give the same proposals bit for bit.
 
 The map persists across team changes (:meth:`Explorer.for_team`).
 """
@@ -117,11 +139,16 @@ class LearnedMap:
         self.yc = ymin + (np.arange(self.ny) + 0.5) * h
         self.seen = np.zeros((self.ny, self.nx), dtype=bool)
         self.wall = np.zeros((self.ny, self.nx), dtype=bool)
+        # Evidence counts: polygons whose interior held the cell's centre, and polygons with a
+        # wall edge through the cell. Noise smears wall edges over neighbouring free cells.
+        self.free_hits = np.zeros((self.ny, self.nx), dtype=np.int32)
+        self.wall_hits = np.zeros((self.ny, self.nx), dtype=np.int32)
         self.version = 0  # bumped whenever a cell changes
 
     def copy(self) -> LearnedMap:
         other = LearnedMap((self.x0, self.y0, self.x0 + self.nx * self.h, self.y0 + self.ny * self.h), self.h)
         other.seen, other.wall, other.version = self.seen.copy(), self.wall.copy(), self.version
+        other.free_hits, other.wall_hits = self.free_hits.copy(), self.wall_hits.copy()
         return other
 
     def cell(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -147,6 +174,7 @@ class LearnedMap:
         if i1 > i0 and j1 > j0:
             gx, gy = np.meshgrid(self.xc[i0:i1], self.yc[j0:j1])
             inside = np.asarray(shapely.contains_xy(geom, gx, gy), dtype=bool)
+            self.free_hits[j0:j1, i0:i1] += inside
             block = self.seen[j0:j1, i0:i1]
             if np.any(inside & ~block):
                 block |= inside
@@ -179,6 +207,8 @@ class LearnedMap:
             ix = np.concatenate([ix, ix[diag]])
             ok = np.concatenate([ok, ok[diag] & np.roll(ok, 1)[diag]])
             iy, ix = iy[ok], ix[ok]
+            flat = np.unique(iy * self.nx + ix)
+            self.wall_hits.reshape(-1)[flat] += 1
             if len(iy) and not np.all(self.wall[iy, ix]):
                 self.wall[iy, ix] = True
                 changed = True
@@ -189,6 +219,14 @@ class LearnedMap:
     @property
     def seen_area(self) -> float:
         return float(np.count_nonzero(self.seen & ~self.wall)) * self.h * self.h
+
+    def solid(self) -> np.ndarray:
+        """Wall cells more often crossed by a wall edge than seen through: where obstacles are.
+
+        A wall edge measured with range noise crosses the free cells in front of the
+        wall too; those are seen through more often than crossed.
+        """
+        return self.wall & (self.wall_hits > self.free_hits)
 
     def unknown(self) -> np.ndarray:
         return ~self.seen & ~self.wall
@@ -300,6 +338,19 @@ class Explorer:
         self.wall_value = 0.5  # a wall cell is about half free space
         self._cache: dict[float, dict[int, np.ndarray]] = {}
         self._block_prev = np.zeros_like(self.map.seen)
+        self.horizon = int(mission.optimizer.iterations)  # steps in the mission: coverage counts every step
+        self._best_J = -1.0  # best measured J so far, and the reported positions it was measured at
+        self._best_x: np.ndarray | None = None
+        self._arrived = False  # every robot reached its target since the last plan
+        self._x = np.zeros((len(self.ids), 2))  # the reported positions of the current step
+        # Refinement on measured J, once the team stands at its targets (see _refine).
+        self.refine = True
+        self._idle = False  # the plan due is an idle one: the map has not changed since the last
+        self._J = -1.0  # J measured at the current step
+        self._base: np.ndarray | None = None  # the configuration refined, commanded positions
+        self._base_J = -1.0
+        self._trial: np.ndarray | None = None  # the configuration tried last step
+        self._refine_eps = 0.06 * mission.pose_noise  # a gain in measured J this small may be noise (0.003 at 0.05 m)
 
     def for_team(self, mission: Mission) -> Explorer:
         """A fresh Explorer for another team (robots keyed by id) keeping the learned map.
@@ -314,18 +365,74 @@ class Explorer:
     # --- the Optimizer protocol ---------------------------------------------------------
 
     def observe(self, step: int, positions: np.ndarray, J: float) -> None:
-        pass  # the map is built from the polygons handed to propose
+        # The map is built from the polygons handed to propose; here we remember the best
+        # configuration measured, so a plan that does not pay off can be undone.
+        if J > self._best_J:
+            self._best_J, self._best_x = float(J), np.array(positions, dtype=float)
+        self._J = float(J)
 
     def propose(self, step: int, positions: np.ndarray, feasible: Feasibility) -> np.ndarray:
         x = np.asarray(positions, dtype=float)
+        self._x = x
         for i, poly in enumerate(feasible.polygons):
             self.map.add(x[i], poly, float(self.ranges[i]))
         if self.targets is None or self._due(step):
-            self._plan(x, feasible.separation)
+            before = None if self.targets is None else self.targets.copy()
+            self._plan(x, feasible.separation, step)
             self._plan_step = step
             self._plan_version = self.map.version
             self._plan_cells = self._cells()
+            if before is None or self.targets is None or not np.array_equal(before, self.targets):
+                self._base, self._trial = None, None
+        if self.refine:
+            trial = self._refine(step, x, feasible)
+            if trial is not None:
+                return trial
         return self._move(step, x, feasible)
+
+    # --- refinement on measured J ----------------------------------------------------------
+
+    def _refine(self, step: int, x: np.ndarray, feasible: Feasibility) -> np.ndarray | None:
+        """Once every robot stands at its target: one robot at a time tries a small move.
+
+        The configuration refined (the base) starts as the targets. Each step one
+        robot (in turn) is sent up to ``max_step`` in a direction drawn from the
+        ``"explore"`` stream (robot id, step) while the others stand at the base
+        (a robot whose try failed goes back in the same step); the J measured
+        there next step replaces the base if higher by more than the noise
+        allows. None while the team is still on its way.
+        """
+        assert self.targets is not None
+        tol = 1e-6 + 4.0 * self.mission.pose_noise
+        if self._base is None:
+            if np.max(np.hypot(*(self.targets - x).T)) > tol:
+                return None
+            self._base, self._base_J, self._trial = self.targets.copy(), self._J, None
+        elif self._trial is not None and np.max(np.hypot(*(self._trial - x).T)) <= tol and self._J > self._base_J + self._refine_eps:
+            self._base, self._base_J = self._trial, self._J
+            self.targets = self._trial.copy()
+        M = len(self.ids)
+        i = step % M
+        g = stream(self.mission.seed, "explore", robot=self.ids[i], step=step)
+        th = g.uniform(0.0, 2.0 * math.pi, size=8)
+        length = self.max_step * g.choice([1.0, 0.5, 0.25], size=8)
+        # The others go back to the base, within the motion limit (noise and a failed try
+        # may have left them off it).
+        back = self._base - x
+        norm = np.maximum(np.hypot(*back.T), 1e-12)
+        home = x + back * np.minimum(1.0, self.max_step / norm)[:, None]
+        for t, L in zip(th, length):
+            p = self._base[i] + L * np.array([math.cos(t), math.sin(t)])
+            if np.hypot(*(p - x[i])) > self.max_step:
+                continue
+            y = home.copy()
+            y[i] = p
+            if feasible(y[None])[0]:
+                self._trial = self._base.copy()
+                self._trial[i] = p
+                return y
+        self._trial = None
+        return home if feasible(home[None])[0] else None
 
     # --- planning -----------------------------------------------------------------------
 
@@ -336,14 +443,23 @@ class Explorer:
         """Re-plan every ``replan`` steps while the map grows by more than a sliver, and
         every ``4 * replan`` steps on any change (noise keeps adding a few cells)."""
         since = step - self._plan_step
-        if since < self.replan or self.map.version == self._plan_version:
+        if since < self.replan:
             return False
+        if self.targets is not None and not self._arrived and np.all(np.hypot(*(self.targets - self._x).T) <= self.max_step):
+            # Arrived: check once what the plan promised against what is now known.
+            self._arrived = True
+            return True
+        if self.map.version == self._plan_version:
+            # Nothing new seen: every 2 * replan steps, once the team has arrived, try one more
+            # randomised placement (the search goes on while the team stands still).
+            self._idle = self._arrived and since >= 2 * self.replan
+            return self._idle
         grown = (self._cells() - self._plan_cells) * self.map.h**2
         return grown > 0.002 * self.mission.free_area or since >= 4 * self.replan
 
     def _traversable(self, x: np.ndarray) -> np.ndarray:
         m, h = self.map, self.map.h
-        near_wall = _shift_or(m.wall, math.ceil((self.mission.radius + self.margin) / h))
+        near_wall = _shift_or(m.solid(), math.ceil((self.mission.radius + self.margin) / h))
         near_unknown = _shift_or(m.unknown(), math.ceil(self.mission.radius / h))
         trav = m.seen & ~near_wall & ~near_unknown
         # Keep the part connected to some robot (flood fill through traversable cells).
@@ -420,7 +536,7 @@ class Explorer:
             for key in stale:
                 del cache[key]
 
-    def _plan(self, x: np.ndarray, separation: float) -> None:
+    def _plan(self, x: np.ndarray, separation: float, step: int = 0) -> None:
         m = self.map
         trav = self._traversable(x)
         self._trav = trav
@@ -444,19 +560,74 @@ class Explorer:
         sep = separation + 0.05
         # Starts: greedy, and (to keep robots on their side when a mirror placement is
         # as good) the old targets and the current positions.
+        # An idle plan (the map unchanged) replaces the greedy start, which would repeat
+        # itself, by a randomised greedy one (each robot among its best few candidates).
+        rng = stream(self.mission.seed, "explore", step=step) if self._idle else None
+        self._idle = False
         starts: list[np.ndarray | None] = [None]
-        for s in (self.targets, x):
+        for s in (self.targets, x, self._best_x):
             if s is not None:
                 sy, sx, sok = m.cell(s)
                 if np.all(sok & trav[sy, sx]):
                     starts.append(s)
         lam = self.travel_cost * self.mission.free_area / (m.h * m.h)  # cells of value per metre
-        new, new_val = self._place(cand, masks, values, block, trav, sep, starts, x, lam)
-        if self.targets is not None:
-            old_val = self._score(self.targets, values, block) - lam * float(np.sum(np.hypot(*(self.targets - x).T)))
-            if new_val <= old_val + 0.002 * abs(old_val):
-                new = self.targets
-        self.targets = self._assign(x, new, trav)
+        new, _ = self._place(cand, masks, values, block, trav, sep, starts, x, lam, rng)
+        # Choose between the new plan, the current targets and the best configuration measured
+        # by the coverage they give summed over the rest of the mission, travel included.
+        known = np.where(m.seen & ~m.wall, 1.0, np.where(m.wall, self.wall_value, 0.0)).reshape(-1).astype(np.float32)
+        # Geodesic travel from each robot; a robot off the traversable set (packed against a
+        # wall or another robot, or in noise) starts from the nearest traversable cell.
+        free_cells = np.argwhere(trav)
+        reach = []
+        for p, iy, ix in zip(x, *m.cell(x)[:2]):
+            if trav[iy, ix]:
+                reach.append(_geodesic(trav, (int(iy), int(ix))) * m.h)
+                continue
+            near = free_cells[np.argmin(np.hypot(m.yc[free_cells[:, 0]] - p[1], m.xc[free_cells[:, 1]] - p[0]))]
+            hop = float(np.hypot(m.yc[near[0]] - p[1], m.xc[near[1]] - p[0]))
+            reach.append(_geodesic(trav, (int(near[0]), int(near[1]))) * m.h + hop)
+        left = max(1, self.horizon - step)
+        now = self._score_of(x, list(range(len(x))), known, block)
+
+        def worth(t: np.ndarray | None) -> float:
+            if t is None:
+                return -np.inf
+            ty, tx, tok = m.cell(t)
+            if not np.all(tok):
+                return -np.inf
+            # Travel time: the team's slowest robot, geodesic where known (robots of equal range may swap).
+            d = np.array([[reach[i][ty[j], tx[j]] for j in range(len(t))] for i in range(len(x))])
+            # Not reachable over known free space: straight, at a detour's price.
+            d = np.where(np.isfinite(d), d, 1.5 * np.hypot(*(x[:, None, :] - t[None, :, :]).transpose(2, 0, 1)))
+            same = self.ranges[:, None] == self.ranges[None, :]
+            di = np.array([np.min(np.where(same[:, j], d[:, j], np.inf)) for j in range(len(t))])
+            T = float(np.max(di)) / self.max_step
+            # While travelling, about what the team sees now (known cells): a journey pays only
+            # if it arrives early enough for the gain to outweigh what is left behind.
+            during = now
+            after = self._score_of(t, list(range(len(t))), values, block)
+            T = min(T, float(left))
+            return (T * during + (left - T) * after) / left - lam * float(np.sum(di))
+
+        options = [(worth(self.targets), 0, self.targets), (worth(new), 1, new)]
+        if self._best_x is not None:
+            options.append((worth(self._best_x), 2, self._best_x))
+        keep = options[0][0]
+        best = max(options[1:], key=lambda o: o[0])
+        if self.targets is None or best[0] > keep + 0.002 * abs(keep):
+            chosen = best[2]
+        else:
+            chosen = self.targets
+        if chosen is not self.targets:
+            self._arrived = False
+        self.targets = self._assign(x, np.array(chosen, dtype=float), trav)
+
+    def _score_of(self, pts: np.ndarray, robots: list[int], values: np.ndarray, block: np.ndarray) -> float:
+        """Value (cells) of what robots ``robots`` see from ``pts`` ((len(robots), 2) metres)."""
+        cov = np.zeros(self.map.nx * self.map.ny, dtype=bool)
+        for i, p in zip(robots, pts):
+            cov |= self._rays[float(self.ranges[i])].masks(self.map, block, p[None])[0]
+        return float(values[cov].sum())
 
     def _score(self, targets: np.ndarray, values: np.ndarray, block: np.ndarray) -> float:
         cov = np.zeros(self.map.nx * self.map.ny, dtype=bool)
@@ -464,7 +635,19 @@ class Explorer:
             cov |= self._rays[float(self.ranges[i])].masks(self.map, block, p[None])[0]
         return float(values[cov].sum())
 
-    def _place(self, cand: np.ndarray, masks: dict[float, np.ndarray], values: np.ndarray, block: np.ndarray, trav: np.ndarray, sep: float, starts: list[np.ndarray | None], x0: np.ndarray, lam: float) -> tuple[np.ndarray, float]:
+    def _place(
+        self,
+        cand: np.ndarray,
+        masks: dict[float, np.ndarray],
+        values: np.ndarray,
+        block: np.ndarray,
+        trav: np.ndarray,
+        sep: float,
+        starts: list[np.ndarray | None],
+        x0: np.ndarray,
+        lam: float,
+        rng: np.random.Generator | None = None,
+    ) -> tuple[np.ndarray, float]:
         """The best of several placements; returns (targets (M, 2), score in cells).
 
         Each start (None: greedy, largest range first; an (M, 2) array: those
@@ -476,7 +659,7 @@ class Explorer:
         fm = {r: mk.astype(np.float32) for r, mk in masks.items()}
         best: tuple[np.ndarray, float] | None = None
         for init in starts:
-            x, mk = self._greedy(cand, masks, fm, values, sep) if init is None else self._at(init, block)
+            x, mk = self._greedy(cand, masks, fm, values, sep, rng) if init is None else self._at(init, block)
             x, mk = self._ascent(x, mk, cand, masks, fm, values, sep)
             x, mk = self._pattern(x, mk, values, block, trav, sep)
             total = float(values[np.logical_or.reduce(mk)].sum()) - lam * float(np.sum(np.hypot(*(x - x0).T)))
@@ -498,13 +681,21 @@ class Explorer:
             gain = np.where(np.sum((cand - x[j]) ** 2, axis=1) >= sep * sep, gain, -np.inf)
         return gain
 
-    def _greedy(self, cand: np.ndarray, masks: dict[float, np.ndarray], fm: dict[float, np.ndarray], values: np.ndarray, sep: float) -> tuple[np.ndarray, list[np.ndarray]]:
+    def _greedy(
+        self, cand: np.ndarray, masks: dict[float, np.ndarray], fm: dict[float, np.ndarray], values: np.ndarray, sep: float, rng: np.random.Generator | None = None
+    ) -> tuple[np.ndarray, list[np.ndarray]]:
+        """Largest range first, each robot at the candidate adding most (with ``rng``: one of the 4 adding most)."""
         M = len(self.ids)
         x = np.zeros((M, 2))
         mk = [np.zeros(self.map.nx * self.map.ny, dtype=bool) for _ in range(M)]
         placed: list[int] = []
         for i in np.argsort(-self.ranges, kind="stable").tolist():
-            k = int(np.argmax(self._gains(i, x, mk, cand, fm, values, placed, sep)))
+            gain = self._gains(i, x, mk, cand, fm, values, placed, sep)
+            k = int(np.argmax(gain))
+            if rng is not None:
+                top = np.argsort(-gain, kind="stable")[:4]
+                top = top[np.isfinite(gain[top])]
+                k = int(top[rng.integers(len(top))]) if len(top) else k
             x[i], mk[i] = cand[k], masks[float(self.ranges[i])][k]
             placed.append(i)
         return x, mk
