@@ -41,7 +41,7 @@ arrived, and every 16 steps while nothing changes):
    and after its first wall cell; unknown cells are transparent). Lattice
    masks are cached and dropped only when a newly blocking cell was visible
    from them.
-3. Placement: maximise  S(x) = J_hat(x) - c_travel * sum_i |x_i - x_i(now)|,
+3. Placement: maximise
    J_hat(x) = sum_c v_c [c in U_i V(x_i, r_i)] (cells of h^2; wall cells
    count 1/2), from four starts: greedy (largest range first, each robot at
    the candidate adding most; when the map has not changed since the last
@@ -52,14 +52,15 @@ arrived, and every 16 steps while nothing changes):
    improved by coordinate ascent over the candidates (each robot to its best
    candidate given the others) and then pattern moves of 0.4, 0.2, 0.1 m.
    Targets keep ``separation`` + 0.05 m apart.
-4. Choice: the new placement, the old targets and the best measured
+4. Choice: every start's placement, the old targets and the best measured
    configuration are compared by the coverage they give summed over the steps
-   left in the mission, (T * J_now + (left - T) * J_hat) / left - c_travel *
-   path, with T the slowest robot's geodesic travel time (a robot off the
-   traversable set starts from the nearest traversable cell) and J_now what
-   the team sees now on known cells: a journey that cannot pay back before
-   the end is not started, and a plan that did not pay off is undone. The
-   choice replaces the old targets only if higher by 0.2% (no thrashing);
+   left in the mission, (T * J_during + (left - T) * J_hat - c_travel * path)
+   / left, with T the slowest robot's geodesic travel time (a robot off the
+   traversable set starts from the nearest traversable cell) and J_during
+   halfway between what the team sees now on known cells and what the robots
+   staying within 1 m of their place see: a journey that cannot pay back
+   before the end is not started, and a plan that did not pay off is undone.
+   The choice replaces the old targets only if higher by 1% (no thrashing);
    robots of equal range are then matched to targets by pairwise swaps that
    shorten the summed path.
 5. Motion: a navigation function phi_i (8-connected geodesic distance to the
@@ -105,6 +106,7 @@ _ARC_SLACK = 0.25  # an edge whose ends are both within this of r_i (metres) is 
 _OFF_GRID = 1e4  # metres: navigation value of a point the geodesic field does not reach
 _STALLED = 3  # steps without progress after which a robot counts as blocked
 _MAKE_WAY = 1.2  # metres: a robot parked this close to a blocked one moves away from it
+_STAY = 1.0  # metres: a robot whose target is this near keeps its view while the others travel
 _YIELD = 0.3  # metres of progress a blocked robot may give up to step aside
 _NEIGHBOURS = ((0, 1, 1.0), (1, 0, 1.0), (0, -1, 1.0), (-1, 0, 1.0), (1, 1, math.sqrt(2)), (1, -1, math.sqrt(2)), (-1, 1, math.sqrt(2)), (-1, -1, math.sqrt(2)))
 
@@ -336,6 +338,7 @@ class Explorer:
         self.w = 1.0
         self.travel_cost = 4e-4  # J given up per metre of travel, when choosing between placements
         self.wall_value = 0.5  # a wall cell is about half free space
+        self.switch_gain = 0.01  # relative gain in worth (below) a new plan needs to replace the targets
         self._cache: dict[float, dict[int, np.ndarray]] = {}
         self._block_prev = np.zeros_like(self.map.seen)
         self.horizon = int(mission.optimizer.iterations)  # steps in the mission: coverage counts every step
@@ -571,7 +574,7 @@ class Explorer:
                 if np.all(sok & trav[sy, sx]):
                     starts.append(s)
         lam = self.travel_cost * self.mission.free_area / (m.h * m.h)  # cells of value per metre
-        new, _ = self._place(cand, masks, values, block, trav, sep, starts, x, lam, rng)
+        placements = self._place(cand, masks, values, block, trav, sep, starts, rng)
         # Choose between the new plan, the current targets and the best configuration measured
         # by the coverage they give summed over the rest of the mission, travel included.
         known = np.where(m.seen & ~m.wall, 1.0, np.where(m.wall, self.wall_value, 0.0)).reshape(-1).astype(np.float32)
@@ -602,19 +605,24 @@ class Explorer:
             same = self.ranges[:, None] == self.ranges[None, :]
             di = np.array([np.min(np.where(same[:, j], d[:, j], np.inf)) for j in range(len(t))])
             T = float(np.max(di)) / self.max_step
-            # While travelling, about what the team sees now (known cells): a journey pays only
-            # if it arrives early enough for the gain to outweigh what is left behind.
-            during = now
+            # While travelling: what the team sees now (known cells) fades to what the robots
+            # staying put see, about halfway on average. A journey pays only if it arrives
+            # early enough for the gain to outweigh what is left behind.
+            stay = [i for i in range(len(x)) if np.min(np.where(same[i], d[i], np.inf)) <= _STAY]
+            during = 0.5 * (now + self._score_of(x[stay], stay, known, block))
             after = self._score_of(t, list(range(len(t))), values, block)
             T = min(T, float(left))
-            return (T * during + (left - T) * after) / left - lam * float(np.sum(di))
+            # The journey's length breaks ties (mirror placements), once over the mission, not per step.
+            return (T * during + (left - T) * after - lam * float(np.sum(di))) / left
 
-        options = [(worth(self.targets), 0, self.targets), (worth(new), 1, new)]
+        # Every start's placement is an option: the placement search alone cannot weigh a
+        # better placement against the journey to it.
+        options = [(worth(self.targets), 0, self.targets)] + [(worth(t), 1, t) for t in placements]
         if self._best_x is not None:
             options.append((worth(self._best_x), 2, self._best_x))
         keep = options[0][0]
         best = max(options[1:], key=lambda o: o[0])
-        if self.targets is None or best[0] > keep + 0.002 * abs(keep):
+        if self.targets is None or best[0] > keep + self.switch_gain * abs(keep):
             chosen = best[2]
         else:
             chosen = self.targets
@@ -644,29 +652,23 @@ class Explorer:
         trav: np.ndarray,
         sep: float,
         starts: list[np.ndarray | None],
-        x0: np.ndarray,
-        lam: float,
         rng: np.random.Generator | None = None,
-    ) -> tuple[np.ndarray, float]:
-        """The best of several placements; returns (targets (M, 2), score in cells).
+    ) -> list[np.ndarray]:
+        """One placement (targets, (M, 2) metres) per start.
 
         Each start (None: greedy, largest range first; an (M, 2) array: those
         positions) is improved by coordinate ascent over the candidates, then by
-        pattern moves off the lattice. The score is J_hat (in cells) minus
-        ``lam`` per metre of straight-line travel from ``x0``, so of two
-        placements about as good the nearer wins.
+        pattern moves off the lattice, on J_hat alone; the caller weighs the
+        journeys.
         """
         fm = {r: mk.astype(np.float32) for r, mk in masks.items()}
-        best: tuple[np.ndarray, float] | None = None
+        out = []
         for init in starts:
             x, mk = self._greedy(cand, masks, fm, values, sep, rng) if init is None else self._at(init, block)
             x, mk = self._ascent(x, mk, cand, masks, fm, values, sep)
-            x, mk = self._pattern(x, mk, values, block, trav, sep)
-            total = float(values[np.logical_or.reduce(mk)].sum()) - lam * float(np.sum(np.hypot(*(x - x0).T)))
-            if best is None or total > best[1] + 1e-6:
-                best = (x, total)
-        assert best is not None
-        return best
+            x, _ = self._pattern(x, mk, values, block, trav, sep)
+            out.append(x)
+        return out
 
     def _at(self, x: np.ndarray, block: np.ndarray) -> tuple[np.ndarray, list[np.ndarray]]:
         return x.copy(), [self._rays[float(self.ranges[i])].masks(self.map, block, p[None])[0] for i, p in enumerate(x)]
