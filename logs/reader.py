@@ -3,23 +3,45 @@
 A file whose recorder was killed has no summary section; it is then read
 record by record with the streaming reader up to the last complete record,
 and ``Recording.complete`` is False.
+
+Every CRC the file carries is checked: each chunk's (of its uncompressed
+records), the data section's (in the DataEnd record) and the summary's (in the
+footer). A damaged file raises :class:`CorruptRecording`, naming the byte
+offset of the first record that does not check out, never a foreign exception:
+a file that ends in the MCAP magic but whose records do not reach it is
+damaged, not cut short.
 """
 
 from __future__ import annotations
 
+import os
 import struct
-
+import zlib
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import BinaryIO
 
-from mcap.exceptions import McapError
+from mcap.data_stream import EndOfFile
+from mcap.exceptions import RecordLengthLimitExceeded
+from mcap.opcode import Opcode
 from mcap.records import Channel, Message, Metadata, Schema
-from mcap.stream_reader import StreamReader
+from mcap.stream_reader import CRCValidationError, StreamReader
 
 from swarm.domain.errors import LogError
 
-__all__ = ["Recorded", "Recording", "read_recording"]
+__all__ = ["CorruptRecording", "Recorded", "Recording", "read_recording"]
+
+MAGIC = b"\x89MCAP0\r\n"
+_FOOTER = 1 + 8 + 8 + 8 + 4  # opcode, length, summary_start, summary_offset_start, summary_crc
+
+
+class CorruptRecording(LogError):
+    """A recording whose bytes are damaged; ``offset`` is where the first bad record starts."""
+
+    def __init__(self, path: Path, offset: int, what: str) -> None:
+        self.path, self.offset, self.what = path, offset, what
+        super().__init__(f"{path}: corrupt recording at byte {offset}: {what}")
 
 
 @dataclass(frozen=True, slots=True)
@@ -51,45 +73,105 @@ class Recording:
 
 
 def read_recording(path: str | Path) -> Recording:
-    """Every message in file order (the recorder writes in receive order)."""
+    """Every message in file order (the recorder writes in receive order).
+
+    Raises :class:`LogError` if the file is missing, empty or not MCAP, and
+    :class:`CorruptRecording` if a CRC or a record does not check out.
+    """
     p = Path(path)
     if not p.exists():
         raise LogError(f"{p}: no such recording")
+    try:
+        with open(p, "rb") as f:
+            return _read(p, f)
+    except OSError as exc:
+        raise LogError(f"{p}: cannot read: {exc.strerror or exc}") from exc
+
+
+def _read(p: Path, f: BinaryIO) -> Recording:
+    size = os.fstat(f.fileno()).st_size
+    if size == 0:
+        raise LogError(f"{p}: empty file (0 bytes), not an MCAP recording")
+    if f.read(len(MAGIC)) != MAGIC[: min(size, len(MAGIC))] or size < len(MAGIC):
+        raise LogError(f"{p}: not an MCAP file (it does not start with the MCAP magic bytes)")
+    f.seek(size - len(MAGIC))
+    sealed = size >= 2 * len(MAGIC) + _FOOTER and f.read(len(MAGIC)) == MAGIC
+    if sealed:
+        _check_summary(p, f, size)
+    f.seek(0)
     rec = Recording(path=p)
     channels: dict[int, Channel] = {}
     schemas: dict[int, Schema] = {}
     saw_footer = False
-    try:
-        with open(p, "rb") as f:
-            try:
-                for record in StreamReader(f, skip_magic=False).records:
-                    if isinstance(record, Schema):
-                        schemas[record.id] = record
-                    elif isinstance(record, Channel):
-                        channels[record.id] = record
-                    elif isinstance(record, Message):
-                        ch = channels.get(record.channel_id)
-                        if ch is None:
-                            continue
-                        rec.messages.append(
-                            Recorded(
-                                topic=ch.topic,
-                                kind=ch.metadata.get("type", "raw"),
-                                log_time=record.log_time,
-                                publish_time=record.publish_time,
-                                sequence=record.sequence,
-                                data=bytes(record.data),
-                            )
-                        )
-                    elif isinstance(record, Metadata):
-                        rec.metadata[record.name] = dict(record.metadata)
-                    elif type(record).__name__ == "Footer":
-                        saw_footer = True
-            except (McapError, EOFError, ValueError, OSError, struct.error) as exc:  # struct.error: a record cut inside a field
-                if not rec.messages and not channels:
-                    raise LogError(f"{p}: not a readable MCAP file: {exc}") from exc
-            rec.bytes_read = f.tell()
-    except OSError as exc:
-        raise LogError(f"{p}: cannot read: {exc}") from exc
-    rec.complete = saw_footer
+    records = iter(StreamReader(f, skip_magic=False, validate_crcs=True, record_size_limit=size).records)
+    while True:
+        at = f.tell()
+        try:
+            record = next(records)
+        except StopIteration:
+            break
+        except CRCValidationError as exc:
+            what = type(exc.record).__name__
+            raise CorruptRecording(p, at, f"{what} CRC mismatch (stored {exc.expected:#010x}, computed {exc.actual:#010x})") from exc
+        except (EndOfFile, EOFError, struct.error, RecordLengthLimitExceeded) as exc:  # the file ends inside a record
+            if sealed:
+                raise CorruptRecording(p, at, "a record runs past the end of the file (a damaged record length or opcode)") from exc
+            break  # cut short: keep every whole record before the cut
+        except Exception as exc:  # the parser's view of damaged bytes (zstd, lz4, lengths, utf-8, ...)
+            raise CorruptRecording(p, at, f"undecodable {_record_name(f, at)} record ({type(exc).__name__}: {exc})") from exc
+        if isinstance(record, Schema):
+            schemas[record.id] = record
+        elif isinstance(record, Channel):
+            channels[record.id] = record
+        elif isinstance(record, Message):
+            ch = channels.get(record.channel_id)
+            if ch is None:
+                continue
+            rec.messages.append(
+                Recorded(
+                    topic=ch.topic,
+                    kind=ch.metadata.get("type", "raw"),
+                    log_time=record.log_time,
+                    publish_time=record.publish_time,
+                    sequence=record.sequence,
+                    data=bytes(record.data),
+                )
+            )
+        elif isinstance(record, Metadata):
+            rec.metadata[record.name] = dict(record.metadata)
+        elif type(record).__name__ == "Footer":
+            saw_footer = True
+    if not rec.messages and not channels and not saw_footer:
+        raise LogError(f"{p}: not a readable MCAP file: no complete record after the magic bytes ({size} bytes)")
+    rec.bytes_read = f.tell()
+    rec.complete = saw_footer and sealed  # whole only up to the closing magic bytes
     return rec
+
+
+def _record_name(f: BinaryIO, at: int) -> str:
+    """The name of the record type whose opcode is at byte ``at`` ("Chunk"), or its opcode."""
+    f.seek(at)
+    op = f.read(1)
+    try:
+        return Opcode(op[0]).name.title().replace("_", "") if op else "truncated"
+    except ValueError:
+        return f"unknown (opcode {op[0]:#04x})"
+
+
+def _check_summary(p: Path, f: BinaryIO, size: int) -> None:
+    """The footer's CRC of the summary section (summary start to the CRC field)."""
+    f.seek(size - len(MAGIC) - _FOOTER)
+    footer = f.read(_FOOTER)
+    opcode, length, summary_start, _, stored = struct.unpack("<BQQQI", footer)
+    at = size - len(MAGIC) - _FOOTER
+    if opcode != 0x02 or length != _FOOTER - 9:
+        raise CorruptRecording(p, at, f"damaged footer (opcode {opcode:#04x}, length {length})")
+    if summary_start == 0 or stored == 0:
+        return  # no summary, or its CRC was not computed
+    end = size - len(MAGIC) - 4
+    if not len(MAGIC) <= summary_start < end:
+        raise CorruptRecording(p, at, f"footer points the summary at byte {summary_start}, outside the file")
+    f.seek(summary_start)
+    computed = zlib.crc32(f.read(end - summary_start))
+    if computed != stored:
+        raise CorruptRecording(p, summary_start, f"summary CRC mismatch (stored {stored:#010x}, computed {computed:#010x})")

@@ -124,10 +124,23 @@ class Recorder:
         self.per_channel[key] = self.per_channel.get(key, 0) + 1
 
     def run(self, *, ready: bool = True) -> int:
-        """Record until stopped; returns the number of messages written."""
+        """Record until stopped; returns the number of messages written.
+
+        SIGINT and SIGTERM (on the main thread) only ask the loop to stop: the
+        writer is never interrupted inside a record, and the file is finished
+        (summary, footer) at a safe point.
+        """
+        old = _install_stop_signals(self._stop)
+        try:
+            return self._run()
+        finally:
+            _restore_signals(old)
+
+    def _run(self) -> int:
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._file = open(self.path, "wb")
-        self._writer = Writer(self._file, chunk_size=CHUNK_SIZE, compression=CompressionType.ZSTD)
+        # Data CRCs too: a flipped byte outside the chunks (message indexes) is then caught as well.
+        self._writer = Writer(self._file, chunk_size=CHUNK_SIZE, compression=CompressionType.ZSTD, enable_data_crcs=True)
         self._writer.start(profile=PROFILE, library="swarm-coverage recorder")
         for name, data in self.metadata.items():
             self._writer.add_metadata(name, dict(data))
@@ -139,7 +152,6 @@ class Recorder:
         done_robots: set[str] = set()
         live_robots: set[str] = set()
         coordinator_done = False
-        old = _install_sigterm()
         try:
             self.bus.publish(
                 keys.event(self.run_id, "recorder"),
@@ -183,8 +195,6 @@ class Recorder:
         except KeyboardInterrupt:
             pass
         finally:
-            if threading.current_thread() is threading.main_thread():
-                signal.signal(signal.SIGTERM, old)
             for s in subs:
                 s.close()
             token.close()
@@ -199,14 +209,20 @@ class Recorder:
         return self.count
 
 
-def _install_sigterm() -> Any:
-    # SIGTERM finishes the file like SIGINT does (only SIGKILL leaves it without a summary).
-    def on_term(signum: int, frame: object) -> None:
-        raise KeyboardInterrupt
+def _install_stop_signals(stop: threading.Event) -> dict[int, Any]:
+    """SIGINT and SIGTERM set ``stop`` (only SIGKILL leaves a file without its summary)."""
+    if threading.current_thread() is not threading.main_thread():
+        return {}
 
-    if threading.current_thread() is threading.main_thread():
-        return signal.signal(signal.SIGTERM, on_term)
-    return signal.getsignal(signal.SIGTERM)
+    def on_signal(signum: int, frame: object) -> None:
+        stop.set()
+
+    return {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
+
+
+def _restore_signals(old: dict[int, Any]) -> None:
+    for sig, handler in old.items():
+        signal.signal(sig, handler)
 
 
 def default_metadata(scenario_text: str, *, seed: int, command: list[str], extra: Mapping[str, str] | None = None) -> dict[str, dict[str, str]]:

@@ -30,9 +30,15 @@ def replay_main(
     transport: Any = None,
 ) -> int:
     from logs import replay
-    from logs.reader import read_recording
+    from logs.reader import CorruptRecording, read_recording
 
-    rec = read_recording(log)
+    try:
+        rec = read_recording(log)
+    except CorruptRecording as exc:
+        if not check:
+            raise
+        print(f"{exc}; not verified", file=sys.stderr)
+        return 1  # --check fails on a damaged file like on a mismatch
     if not rec.complete:
         print(f"{log}: recording cut short; recovered {len(rec.messages)} messages ({rec.bytes_read} bytes) up to the last whole record", file=sys.stderr)
     if export_foxglove is not None:
