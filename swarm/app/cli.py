@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from swarm.app.common import DEFAULT_SCENARIO, Progress, default_out_dir
+from swarm.app.common import DEFAULT_SCENARIO, Progress, claim_out_dir
 from swarm.domain.errors import ScenarioError, SwarmError
 from swarm.domain.plugins import describe, optimizer_names
 from swarm.domain.scenario import Scenario, builtin_names, load_scenario
@@ -33,13 +33,14 @@ def sim_main(
     iterations: int | None = None,
     seed: int | None = None,
     out: Path | None = None,
+    force: bool = False,
     quiet: bool = False,
 ) -> dict[str, object]:
     """``swarm sim``: run the loop in one process and write ``out/summary.json``."""
     from swarm.app.sim import simulate
 
     sc = _scenario_with_overrides(scenario, algorithm, iterations, seed)
-    out = out or default_out_dir(sc)
+    out = claim_out_dir(out, sc, force=force)
     result = simulate(sc, progress=Progress(f"sim {sc.name} ({sc.optimizer.algorithm}, seed {sc.seed})", enabled=not quiet))
     path = result.write(out)
     if not quiet:
@@ -135,7 +136,8 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--algorithm", choices=optimizer_names(), help="override [optimizer].algorithm")
     p.add_argument("--iterations", type=int, help="override [optimizer].iterations")
     p.add_argument("--seed", type=int, help="override the scenario seed")
-    p.add_argument("--out", type=Path, help="output directory (default: runs/<scenario>-<time>)")
+    p.add_argument("--out", type=Path, help="output directory (default: runs/<scenario>-<time>, made unique); must be new or empty")
+    p.add_argument("--force", action="store_true", help="write into a non-empty --out, overwriting its files")
     p.add_argument("--quiet", action="store_true", help="no progress output")
 
 
@@ -178,7 +180,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _dispatch(args: argparse.Namespace) -> int:
     if args.command == "sim":
-        sim_main(args.scenario, algorithm=args.algorithm, iterations=args.iterations, seed=args.seed, out=args.out, quiet=args.quiet)
+        sim_main(args.scenario, algorithm=args.algorithm, iterations=args.iterations, seed=args.seed, out=args.out, force=args.force, quiet=args.quiet)
         return 0
     if args.command == "scenarios" and args.generate:
         text = generate_main(args.generate, seed=args.seed, out=args.out)

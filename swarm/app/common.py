@@ -21,6 +21,7 @@ __all__ = [
     "DEFAULT_SCENARIO",
     "Progress",
     "default_out_dir",
+    "claim_out_dir",
     "add_scenario_arguments",
     "scenario_from_args",
     "add_transport_arguments",
@@ -62,6 +63,36 @@ class Progress:
 
 def default_out_dir(scenario: Scenario) -> Path:
     return Path("runs") / f"{scenario.name}-{time.strftime('%Y%m%d-%H%M%S')}"
+
+
+def claim_out_dir(out: Path | None, scenario: Scenario, *, force: bool = False) -> Path:
+    """The output directory of one run, created and owned by it.
+
+    Without ``out``: ``runs/<scenario>-<time>``, with ``-2``, ``-3``, ... added when
+    another run took that name (the directory is created exclusively, so two runs
+    started in the same second never share one). With ``out``: it must not exist
+    or be empty, unless ``force`` (then files in it may be overwritten).
+    """
+    if out is None:
+        base = default_out_dir(scenario)
+        base.parent.mkdir(parents=True, exist_ok=True)
+        for n in range(1, 10_000):
+            path = base if n == 1 else base.with_name(f"{base.name}-{n}")
+            try:
+                path.mkdir()
+            except FileExistsError:
+                continue
+            return path
+        raise SwarmError(f"{base.parent}: no free run directory name for {base.name} (9999 taken)")
+    if out.exists() and not out.is_dir():
+        raise SwarmError(f"--out {out}: exists and is not a directory")
+    if out.is_dir() and any(out.iterdir()) and not force:
+        raise SwarmError(f"--out {out}: exists and is not empty; choose another directory, or --force to overwrite what is in it")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise SwarmError(f"--out {out}: cannot create the directory: {exc.strerror or exc}") from exc
+    return out
 
 
 def add_transport_arguments(p: argparse.ArgumentParser, *, listen_default: str = "tcp/127.0.0.1:0") -> None:

@@ -370,24 +370,46 @@ def _interrupt_on_termination() -> dict[int, Any]:
 
 
 def watch_parent() -> None:
-    """In a child: interrupt the main thread if the launcher that started us disappears.
+    """In a child: stop if the launcher that started us disappears.
 
-    Covers the one path the launcher cannot handle itself (it was SIGKILLed):
-    the child then shuts down as on Ctrl-C instead of running on as an orphan.
+    Covers the one path the launcher cannot handle itself (it was SIGKILLed).
+    SIGINT is first given its Python handler back (a ``swarm run &`` from a
+    script hands its children SIGINT ignored); then on Linux the kernel sends
+    SIGINT when the parent dies (``PR_SET_PDEATHSIG``), elsewhere a thread
+    polling the parent id does. The child shuts down as on Ctrl-C; if it has
+    not within 10 s, it exits anyway.
     """
     import threading
 
     expected = os.environ.get("SWARM_PARENT_PID")
     if not expected:
         return
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+    _parent_death_signal(signal.SIGINT)
 
     def watch() -> None:
         while os.getppid() == int(expected):
             time.sleep(0.5)
         # To the main thread itself, so a blocking wait there is interrupted too.
         signal.pthread_kill(threading.main_thread().ident or 0, signal.SIGINT)
+        time.sleep(10.0)
+        os._exit(1)  # it did not stop on the interrupt: an orphan must not run on
 
     threading.Thread(target=watch, name="parent-watch", daemon=True).start()
+
+
+def _parent_death_signal(sig: int) -> None:
+    """Linux: have the kernel send ``sig`` to this process when its parent dies."""
+    if not sys.platform.startswith("linux"):
+        return
+    import ctypes
+
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, int(sig), 0, 0, 0)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        return  # the polling thread still covers it
 
 
 def keys_safe(name: str) -> str:

@@ -18,7 +18,7 @@ from swarm.app.common import (
     add_scenario_arguments,
     add_transport_arguments,
     check_run_id,
-    default_out_dir,
+    claim_out_dir,
     roles,
     scenario_from_args,
     transport_options,
@@ -44,6 +44,7 @@ def run_main(
     step_timeout: float = 30.0,
     zenoh_config: Path | None = None,
     secure: Path | None = None,
+    force: bool = False,
     quiet: bool = False,
 ) -> dict[str, Any]:
     """``swarm run``: the multi-process swarm; writes ``out/run.mcap`` and ``out/summary.json``.
@@ -61,7 +62,7 @@ def run_main(
         missing = [rid for rid in sc.ids if rid not in admitted]
         if missing:
             raise SecurityError(f"--secure {secure}: no certificate for robot {', '.join(missing)} (add it with 'swarm certs {secure} --robots {','.join(missing)}')")
-    out = out or default_out_dir(sc)
+    out = claim_out_dir(out, sc, force=force)
     label = f"run {sc.name} ({sc.optimizer.algorithm}, seed {sc.seed}, {len(sc.robots)} robots)"
     progress = Progress(label, enabled=not quiet)
     if not quiet:
@@ -182,7 +183,8 @@ def router_main(args: argparse.Namespace) -> int:
 def add_parsers(sub: Any) -> None:
     p = sub.add_parser("run", help="run the multi-process swarm over Zenoh, recorded to MCAP")
     add_scenario_arguments(p)
-    p.add_argument("--out", type=Path, help="output directory (default: runs/<scenario>-<time>)")
+    p.add_argument("--out", type=Path, help="output directory (default: runs/<scenario>-<time>, made unique); must be new or empty")
+    p.add_argument("--force", action="store_true", help="write into a non-empty --out, overwriting its files")
     p.add_argument("--port", type=int, default=0, help="hub port on 127.0.0.1 (default: a free one)")
     p.add_argument("--step-timeout", type=float, default=30.0, help="seconds the coordinator waits for a step's states")
     p.add_argument("--zenoh-config", type=Path, metavar="FILE", help="Zenoh JSON5 config for every process")
@@ -231,6 +233,7 @@ def dispatch(args: argparse.Namespace) -> int:
             step_timeout=args.step_timeout,
             zenoh_config=args.zenoh_config,
             secure=args.secure,
+            force=args.force,
             quiet=args.quiet,
         )
         return 0

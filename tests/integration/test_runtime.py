@@ -15,7 +15,7 @@ from swarm.domain.scenario import load_scenario
 from swarm.app.sim import simulate
 from transport.messages import Event, RobotState, Targets, decode
 
-from _procs import pid_alive, wait_until
+from _procs import pid_alive, swarm_children_of, wait_until
 
 pytestmark = pytest.mark.integration
 
@@ -111,3 +111,26 @@ def test_children_do_not_outlive_a_terminated_or_killed_launcher(cli, tmp_path, 
     os.kill(proc.pid, sig)  # only the launcher: its children are in sessions of their own
     proc.wait(60)
     wait_until(lambda: not any(pid_alive(p) for p in children), 15, "children to be gone")
+
+
+def test_children_die_with_a_killed_launcher_that_ignores_sigint(tmp_path):
+    # `swarm run &` from a non-interactive shell: SIGINT is inherited as ignored, so
+    # interrupting the children with it cannot be how they learn the launcher is gone.
+    import sys
+
+    cmd = f"trap '' INT; exec {sys.executable} -m swarm run convex --iterations 100000 --out {tmp_path / 'D'}"
+    proc = subprocess.Popen(["sh", "-c", cmd], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    children: list[int] = []
+    try:
+        wait_until(lambda: len(swarm_children_of(proc.pid)) == 6, 120, "six children")
+        children = swarm_children_of(proc.pid)
+        wait_until(lambda: (tmp_path / "D" / "run.mcap").exists(), 120, "the recorder's file")
+        time.sleep(3.0)  # every child past its start-up
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(30)
+        wait_until(lambda: not any(pid_alive(p) for p in children), 15, "children to be gone")
+    finally:
+        for p in [proc.pid, *children]:
+            if pid_alive(p):
+                os.kill(p, signal.SIGKILL)
+        proc.communicate(timeout=30)

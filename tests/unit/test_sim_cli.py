@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -89,3 +91,34 @@ def test_coverage_prints_noiseless_J(capsys: pytest.CaptureFixture[str]) -> None
     # r = 3.5 m discs on the four centroids miss only slivers at the quadrants'
     # corners (3.54 m away); huddled at the start they overlap heavily.
     assert spread["J"] > 0.97 > 0.5 > at_start["J"] > 0.0
+
+
+def test_runs_started_together_get_their_own_directories(tmp_path: Path) -> None:
+    # Four sims started in the same second, in one working directory, with the default --out.
+    argv = [sys.executable, "-m", "swarm", "sim", "convex", "--iterations", "3", "--quiet"]
+    procs = [subprocess.Popen([*argv, "--seed", str(s)], cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for s in range(4)]
+    try:
+        for p in procs:
+            _, err = p.communicate(timeout=120)
+            assert p.returncode == 0, err
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.kill()
+                p.wait()
+    summaries = sorted((tmp_path / "runs").glob("*/summary.json"))
+    assert len(summaries) == 4, summaries
+    assert sorted(json.loads(s.read_text())["seed"] for s in summaries) == [0, 1, 2, 3]
+
+
+def test_a_non_empty_out_is_refused_unless_forced(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "notes.txt").write_text("mine")
+    argv = ["sim", "convex", "--iterations", "2", "--out", str(out), "--quiet"]
+    assert cli.main(argv) == 2
+    err = capsys.readouterr().err
+    assert f"--out {out}: exists and is not empty" in err and "--force" in err
+    assert not (out / "summary.json").exists()
+    assert cli.main([*argv, "--force"]) == 0
+    assert (out / "summary.json").exists() and (out / "notes.txt").read_text() == "mine"
