@@ -77,7 +77,9 @@ def _hosts(extra: Sequence[str]) -> list[x509.GeneralName]:
 
 def _write(path: Path, data: bytes, *, private: bool) -> None:
     try:
-        fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600 if private else 0o644)
+        mode = 0o600 if private else 0o644
+        fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, mode)
+        os.fchmod(fd, mode)  # also when the file was there already (--force), whatever the umask
         with os.fdopen(fd, "wb") as f:
             f.write(data)
     except OSError as exc:
@@ -196,4 +198,12 @@ def generate(cert_dir: Path, robots: Sequence[str], *, hosts: Sequence[str] = ()
         _write(key_path(cert_dir, name), _key_pem(key), private=True)
         _write(cert_path(cert_dir, name), cert.public_bytes(serialization.Encoding.PEM), private=False)
         issued[name] = cert_path(cert_dir, name)
+    # Keys kept from an earlier run (the CA's among them) are made owner-only too.
+    for name in ("ca", *names):
+        kp = key_path(cert_dir, name)
+        try:
+            if kp.exists() and kp.stat().st_mode & 0o077:
+                kp.chmod(0o600)
+        except OSError as exc:
+            raise CertError(f"cannot make {kp} owner-only: {exc.strerror or exc}") from exc
     return Issued(ca_path(cert_dir), created, issued, kept)

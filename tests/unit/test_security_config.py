@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import stat
 from pathlib import Path
 
@@ -220,3 +221,17 @@ def test_subcommands_name_a_bad_secure_setup(certs: Path, tmp_path: Path, capsys
     assert "missing r4.pem" in capsys.readouterr().err
     assert cli.main(["replay", str(tmp_path / "x.mcap"), "--publish", "--secure", str(certs)]) == 2
     assert "give --run-id" in capsys.readouterr().err
+
+
+def test_private_keys_are_owner_only_even_when_reissued(tmp_path: Path) -> None:
+    generate(tmp_path, ["r1"])
+    for key in tmp_path.glob("*.key"):
+        key.chmod(0o644)  # as a copy or an old version may have left them
+    old = os.umask(0)
+    try:
+        generate(tmp_path, ["r1"], force=True)
+    finally:
+        os.umask(old)
+    keys = sorted(tmp_path.glob("*.key"))
+    assert keys and all(k.stat().st_mode & 0o777 == 0o600 for k in keys), [(k.name, oct(k.stat().st_mode)) for k in keys]
+    assert all(p.stat().st_mode & 0o777 == 0o644 for p in tmp_path.glob("*.pem"))

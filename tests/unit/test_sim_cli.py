@@ -122,3 +122,20 @@ def test_a_non_empty_out_is_refused_unless_forced(tmp_path: Path, capsys: pytest
     assert not (out / "summary.json").exists()
     assert cli.main([*argv, "--force"]) == 0
     assert (out / "summary.json").exists() and (out / "notes.txt").read_text() == "mine"
+
+
+def test_a_closed_pipe_is_not_a_traceback() -> None:
+    # `swarm scenarios --json | head -c 1`: the reader is gone before the output is written.
+    proc = subprocess.Popen([sys.executable, "-m", "swarm", "scenarios", "--json"], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    assert proc.stdout is not None
+    proc.stdout.close()
+    _, err = proc.communicate(timeout=60)
+    assert b"Traceback" not in err and b"BrokenPipeError" not in err, err.decode()
+    assert proc.returncode == 141
+
+
+def test_version() -> None:
+    from swarm.domain import __version__
+
+    res = subprocess.run([sys.executable, "-m", "swarm", "--version"], capture_output=True, text=True, timeout=60)
+    assert res.returncode == 0 and res.stdout.strip() == f"swarm-coverage {__version__}"
