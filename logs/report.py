@@ -25,7 +25,7 @@ from logs.reader import read_recording  # noqa: E402
 from logs.replay import parse_run, scenario_of  # noqa: E402
 from swarm.domain.errors import LogError, SwarmError  # noqa: E402
 from swarm.domain.geometry import as_polygon, visibility_polygon  # noqa: E402
-from swarm.domain.scenario import Scenario, load_scenario  # noqa: E402
+from swarm.domain.scenario import Scenario, load_scenario, parse_scenario  # noqa: E402
 
 __all__ = ["RunData", "load_run", "figure", "animate"]
 
@@ -45,7 +45,11 @@ def load_run(path: str | Path) -> RunData:
     if p.suffix == ".json":
         try:
             s = json.loads(p.read_text())
-            sc = load_scenario(s["scenario"]).replace(seed=s.get("seed"))
+            if "scenario_toml" in s:
+                sc = parse_scenario(s["scenario_toml"], source=f"{p} (scenario_toml)", default_name=str(s["scenario"]))
+            else:  # a summary from before the scenario was stored in it: a built-in name or a path
+                sc = load_scenario(s["scenario"])
+            sc = sc.replace(seed=s.get("seed"))
             positions = np.asarray(s["positions"], dtype=float)
             J = [float(v) for v in s["J"]]
         except (OSError, ValueError, KeyError, TypeError) as exc:

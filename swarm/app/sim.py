@@ -68,6 +68,9 @@ def run_summary(sc: Scenario, *, J: list[float], J_true: list[float], positions:
         "J_true": J_true,
         "positions": positions,
         "final_positions": positions[-1] if positions else [],
+        # The scenario itself, so the summary stands alone (a TOML file may move or change).
+        "scenario_source": sc.source,
+        "scenario_toml": sc.text,
     }
 
 

@@ -139,3 +139,12 @@ def test_version() -> None:
 
     res = subprocess.run([sys.executable, "-m", "swarm", "--version"], capture_output=True, text=True, timeout=60)
     assert res.returncode == 0 and res.stdout.strip() == f"swarm-coverage {__version__}"
+
+
+def test_report_draws_a_summary_of_a_toml_scenario_even_after_the_file_is_gone(tmp_path: Path) -> None:
+    toml = tmp_path / "mine.toml"
+    toml.write_text(load_scenario("obstacles3").text)
+    assert cli.main(["sim", str(toml), "--iterations", "3", "--out", str(tmp_path / "s"), "--quiet"]) == 0
+    toml.unlink()  # the summary carries its scenario
+    assert cli.main(["report", str(tmp_path / "s" / "summary.json"), "-o", str(tmp_path / "f.png")]) == 0
+    assert (tmp_path / "f.png").stat().st_size > 1000
