@@ -24,6 +24,8 @@ SUMMARY_KEYS = {
     "J_true",
     "positions",
     "final_positions",
+    "scenario_source",
+    "scenario_toml",
     "wall_s",
     "loop_s",
 }
