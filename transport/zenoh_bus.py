@@ -12,6 +12,7 @@ the session is mutual TLS only, under access control, whatever the file says.
 from __future__ import annotations
 
 import json
+import re
 import threading
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -40,6 +41,9 @@ class ZenohOptions:
     secure: SecureConfig | None = None  # mutual TLS + access control; endpoints must then be tls/...
 
     def to_config(self) -> zenoh.Config:
+        for flag, endpoints in (("--listen", self.listen), ("--connect", self.connect)):
+            for ep in endpoints:
+                check_endpoint(ep, flag=flag)
         try:
             conf = zenoh.Config.from_file(str(self.config_file)) if self.config_file else zenoh.Config()
         except Exception as exc:
@@ -65,8 +69,33 @@ class ZenohOptions:
             try:
                 conf.insert_json5(key, json.dumps(value))
             except Exception as exc:
-                raise TransportError(f"zenoh config {key} = {value!r}: {exc}") from exc
+                raise TransportError(f"zenoh config {key} = {value!r}: {_clean(str(exc))}") from exc
         return conf
+
+
+_ENDPOINT = re.compile(r"^(?P<proto>[a-z0-9-]+)/(?P<addr>[^?#]+)(?:[?#].*)?$")
+_INET = ("tcp", "udp", "tls", "quic", "ws")
+_RUST_PLACE = re.compile(r"\s+at\s+\S+\.rs:\d+\.?")
+
+
+def _clean(message: str) -> str:
+    """A Zenoh error without the Rust source locations it carries."""
+    return _RUST_PLACE.sub("", message).strip()
+
+
+def check_endpoint(endpoint: str, *, flag: str = "endpoint") -> None:
+    """Raise TransportError naming ``flag`` unless ``endpoint`` is PROTOCOL/HOST:PORT (or another Zenoh locator)."""
+    m = _ENDPOINT.match(endpoint)
+    example = "e.g. tcp/127.0.0.1:7447 (or tls/HOST:PORT with --secure)"
+    if m is None:
+        raise TransportError(f"{flag} {endpoint!r}: an endpoint is PROTOCOL/HOST:PORT, {example}")
+    if m["proto"] not in _INET:
+        return  # unix sockets, serial, ...: Zenoh checks those itself
+    host, sep, port = m["addr"].rpartition(":")
+    if not sep or not host or not port.isdigit():
+        raise TransportError(f"{flag} {endpoint!r}: expected {m['proto']}/HOST:PORT, {example}")
+    if not 0 <= int(port) <= 65535 or (flag == "--connect" and int(port) == 0):
+        raise TransportError(f"{flag} {endpoint!r}: port {port} is out of range ({'1' if flag == '--connect' else '0'}-65535)")
 
 
 class _Closer:
@@ -94,7 +123,10 @@ class ZenohBus:
         except TransportError:
             raise
         except Exception as exc:
-            raise TransportError(f"cannot open a Zenoh session (listen {list(self.options.listen)}, connect {list(self.options.connect)}): {exc}") from exc
+            text = _clean(str(exc))
+            if "in use" in text.lower():
+                raise TransportError(f"--listen {', '.join(self.options.listen)}: the address is already in use (another process listens there)") from exc
+            raise TransportError(f"cannot open a Zenoh session (listen {list(self.options.listen)}, connect {list(self.options.connect)}): {text}") from exc
         self._publishers: dict[str, zenoh.Publisher] = {}
         self._lock = threading.Lock()
         self._handles: list[_Closer] = []

@@ -23,7 +23,7 @@ from swarm.app.common import (
     scenario_from_args,
     transport_options,
 )
-from swarm.domain.errors import ScenarioError
+from swarm.domain.errors import SwarmError, ScenarioError
 from swarm.domain.plugins import optimizer_names
 from swarm.domain.scenario import load_scenario
 
@@ -54,6 +54,8 @@ def run_main(
     """
     from swarm.app.launcher import Launcher
 
+    if not 0 <= port <= 65535:
+        raise SwarmError(f"--port {port}: out of range (0-65535; 0 picks a free one)")
     sc = load_scenario(scenario).replace(algorithm=algorithm, iterations=iterations, seed=seed)
     if secure is not None:
         from transport.security import SecureConfig, SecurityError

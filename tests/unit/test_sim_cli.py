@@ -150,3 +150,32 @@ def test_report_draws_a_summary_of_a_toml_scenario_even_after_the_file_is_gone(t
     toml.unlink()  # the summary carries its scenario
     assert cli.main(["report", str(tmp_path / "s" / "summary.json"), "-o", str(tmp_path / "f.png")]) == 0
     assert (tmp_path / "f.png").stat().st_size > 1000
+
+
+@pytest.mark.parametrize(
+    ("argv", "expect"),
+    [
+        (["robot", "convex", "--id", "r1", "--connect", "127.0.0.1:7447"], "--connect '127.0.0.1:7447': an endpoint is PROTOCOL/HOST:PORT"),
+        (["robot", "convex", "--id", "r1", "--connect", "tcp/127.0.0.1"], "expected tcp/HOST:PORT"),
+        (["robot", "convex", "--id", "r1", "--listen", "tcp/127.0.0.1:70000"], "port 70000 is out of range"),
+        (["run", "convex", "--port", "99999", "--quiet"], "--port 99999: out of range"),
+        (["record", "--out", "x.mcap", "--connect", "tcp/127.0.0.1:0"], "port 0 is out of range (1-65535)"),
+    ],
+)
+def test_bad_endpoints_are_named_without_zenoh_internals(tmp_path: Path, argv: list[str], expect: str) -> None:
+    res = subprocess.run([sys.executable, "-m", "swarm", *argv], capture_output=True, text=True, timeout=60, cwd=tmp_path)
+    assert res.returncode == 2, res.stderr
+    assert expect in res.stderr and ".rs:" not in res.stderr and "Traceback" not in res.stderr, res.stderr
+    assert len(res.stderr.strip().splitlines()) == 1, res.stderr
+
+
+def test_a_port_in_use_is_said_so(tmp_path: Path) -> None:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        port = s.getsockname()[1]
+        argv = [sys.executable, "-m", "swarm", "robot", "convex", "--id", "r1", "--listen", f"tcp/127.0.0.1:{port}", "--startup-timeout", "1"]
+        res = subprocess.run(argv, capture_output=True, text=True, timeout=60, cwd=tmp_path)
+    assert res.returncode == 2 and f"--listen tcp/127.0.0.1:{port}: the address is already in use" in res.stderr, res.stderr
