@@ -77,6 +77,13 @@ def coverage_main(scenario: str, *, positions: str | None = None) -> dict[str, f
     sc = load_scenario(scenario)
     world = sc.world()
     x = parse_positions(positions, len(sc.robots)) if positions else sc.starts
+    problems = [
+        f"position {i + 1} ({p[0]:g}, {p[1]:g}) of robot {rid} is not in free space (outside the boundary or inside an obstacle)"
+        for i, (p, rid, ok) in enumerate(zip(x, sc.ids, world.contains(x)))
+        if not ok
+    ]
+    if problems:
+        raise ScenarioError("--positions", problems)
     return {"J": true_coverage(world, x, sc.ranges), "free_area": world.area}
 
 

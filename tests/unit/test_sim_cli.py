@@ -72,6 +72,8 @@ def test_sim_overrides_algorithm(tmp_path: Path) -> None:
         (["coverage", "convex", "--positions", "1,1;2,2"], "expected 4 positions"),
         (["coverage", "convex", "--positions", "1,1;2,2;3,x;4,4"], "position 3: expected 'x,y', got '3,x'"),
         (["coverage", "convex", "--positions", "1,1;2,2;3,nan;4,4"], "position 3: not finite"),
+        (["coverage", "convex", "--positions", "1,1;2,2;30,3;4,4"], "position 3 (30, 3) of robot r3 is not in free space"),
+        (["coverage", "obstacles3", "--positions", "1.5,1.5;6,5;1.5,2.5"], "position 2 (6, 5) of robot r2 is not in free space"),
     ],
 )
 def test_user_errors_exit_2(tmp_path: Path, capsys: pytest.CaptureFixture[str], argv: list[str], expect: str) -> None:
