@@ -170,6 +170,11 @@ def launch_swarm(
         launcher.stop()
 
 
+def pytest_configure(config: pytest.Config) -> None:
+    """Register the marker the swarm tests carry, so ``--strict-markers`` accepts it anywhere."""
+    config.addinivalue_line("markers", "integration: starts real swarm processes over Zenoh (seconds to minutes)")
+
+
 @pytest.fixture
 def swarm_run(tmp_path: Path) -> Iterator[Callable[..., AbstractContextManager[SwarmHandle]]]:
     """``swarm_run(scenario, **overrides)`` -> context manager yielding a SwarmHandle."""
