@@ -46,7 +46,7 @@ def sim_main(
     path = result.write(out)
     if not quiet:
         print(f"J: first {result.J[0]:.4f}  best {max(result.J):.4f}  last {result.J[-1]:.4f}  ({result.loop_s:.2f} s loop)")
-        print(f"wrote {path}")
+    print(f"wrote {path}")  # also with --quiet: where the output went
     return result.summary()
 
 

@@ -45,6 +45,7 @@ def run_main(
     zenoh_config: Path | None = None,
     secure: Path | None = None,
     force: bool = False,
+    run_id: str | None = None,
     quiet: bool = False,
 ) -> dict[str, Any]:
     """``swarm run``: the multi-process swarm; writes ``out/run.mcap`` and ``out/summary.json``.
@@ -67,14 +68,18 @@ def run_main(
     out = claim_out_dir(out, sc, force=force)
     label = f"run {sc.name} ({sc.optimizer.algorithm}, seed {sc.seed}, {len(sc.robots)} robots)"
     progress = Progress(label, enabled=not quiet)
+    launcher = Launcher(
+        scenario, sc, out, port=port, run_id=check_run_id(run_id) if run_id else "", step_timeout=step_timeout, zenoh_config=zenoh_config, secure=secure, progress=progress
+    )
     if not quiet:
+        # What another process needs to join or record this run, before anything else.
+        print(f"{label}: run id {launcher.run_id}  hub {launcher.hub}  output {out}", file=sys.stderr)
         print(f"{label}: starting recorder, coordinator and {len(sc.robots)} robot processes ...", file=sys.stderr)
-    launcher = Launcher(scenario, sc, out, port=port, step_timeout=step_timeout, zenoh_config=zenoh_config, secure=secure, progress=progress)
     summary = launcher.run()
     if not quiet:
         J = summary["J"]
         print(f"J: first {J[0]:.4f}  best {max(J):.4f}  last {J[-1]:.4f}  ({summary['loop_s']:.2f} s loop)")
-        print(f"wrote {launcher.mcap_path} and {out / 'summary.json'}")
+    print(f"wrote {launcher.mcap_path} and {out / 'summary.json'}")  # also with --quiet
     return summary
 
 
@@ -187,6 +192,7 @@ def add_parsers(sub: Any) -> None:
     add_scenario_arguments(p)
     p.add_argument("--out", type=Path, help="output directory (default: runs/<scenario>-<time>, made unique); must be new or empty")
     p.add_argument("--force", action="store_true", help="write into a non-empty --out, overwriting its files")
+    p.add_argument("--run-id", help="namespace of the run's key expressions (default: <scenario>-<random>)")
     p.add_argument("--port", type=int, default=0, help="hub port on 127.0.0.1 (default: a free one)")
     p.add_argument("--step-timeout", type=float, default=30.0, help="seconds the coordinator waits for a step's states")
     p.add_argument("--zenoh-config", type=Path, metavar="FILE", help="Zenoh JSON5 config for every process")
@@ -236,6 +242,7 @@ def dispatch(args: argparse.Namespace) -> int:
             zenoh_config=args.zenoh_config,
             secure=args.secure,
             force=args.force,
+            run_id=args.run_id,
             quiet=args.quiet,
         )
         return 0

@@ -134,3 +134,18 @@ def test_children_die_with_a_killed_launcher_that_ignores_sigint(tmp_path):
             if pid_alive(p):
                 os.kill(p, signal.SIGKILL)
         proc.communicate(timeout=30)
+
+
+def test_run_says_its_run_id_hub_and_output_first_and_takes_a_run_id(cli, tmp_path):
+    out = tmp_path / "D"
+    res = cli.run("run", "convex", "--iterations", "3", "--run-id", "lab-7", "--out", str(out), timeout=180)
+    assert res.returncode == 0, res.stderr
+    first = res.stderr.splitlines()[0]
+    assert "run id lab-7" in first and "hub tcp/127.0.0.1:" in first and f"output {out}" in first, res.stderr
+    from logs.reader import read_recording
+
+    topics = read_recording(out / "run.mcap").topics()
+    assert topics and all(t.startswith("swarm/lab-7/") for t in topics), sorted(topics)[:3]
+    quiet = cli.run("run", "convex", "--iterations", "3", "--out", str(tmp_path / "Q"), "--quiet", timeout=180)
+    assert quiet.returncode == 0 and quiet.stderr == "", quiet.stderr
+    assert quiet.stdout.strip() == f"wrote {tmp_path / 'Q' / 'run.mcap'} and {tmp_path / 'Q' / 'summary.json'}"

@@ -158,7 +158,13 @@ def test_position_outside_free_space_contributes_nothing(scenario_ref: str) -> N
     y = x.copy()
     y[0], y[1] = inside, outside
     rest = reference_J(sc, x[2:], sc.ranges[2:])
-    got = cli.coverage_main(scenario_ref, positions=positions_arg(y))["J"]
+    from swarm.app.sim import true_coverage
+    from swarm.domain.errors import ScenarioError
+
+    got = true_coverage(sc.world(), y, sc.ranges)
     assert got == pytest.approx(rest, abs=J_TOL)
+    # The command line refuses such a configuration instead of printing a J for it.
+    with pytest.raises(ScenarioError, match="position 1 .* is not in free space"):
+        cli.coverage_main(scenario_ref, positions=positions_arg(y))
     # The two robots did matter where they were.
     assert reference_J(sc, x) > rest + 1e-3
