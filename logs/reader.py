@@ -79,9 +79,11 @@ def read_recording(path: str | Path) -> Recording:
     :class:`CorruptRecording` if a CRC or a record does not check out.
     """
     p = Path(path)
-    if not p.exists():
-        raise LogError(f"{p}: no such recording")
     try:
+        if not p.exists():
+            raise LogError(f"{p}: no such recording")
+        if not p.is_file():
+            raise LogError(f"{p}: not a regular file")
         with open(p, "rb") as f:
             return _read(p, f)
     except OSError as exc:

@@ -169,12 +169,18 @@ def builtin_names() -> list[str]:
 def load_scenario(ref: str | Path) -> Scenario:
     """A scenario from a TOML path or a built-in name."""
     path = Path(ref)
-    if path.suffix != ".toml" and not path.exists() and str(ref) in builtin_names():
+    try:
+        exists = path.exists()
+    except OSError as exc:  # a name too long for the file system, ...
+        raise ScenarioError(str(ref)[:80] + ("..." if len(str(ref)) > 80 else ""), [f"not a usable path: {exc.strerror or exc}"]) from exc
+    if path.suffix != ".toml" and not exists and str(ref) in builtin_names():
         text = (resources.files("swarm.domain.scenarios") / f"{ref}.toml").read_text()
         return parse_scenario(text, source=f"builtin:{ref}", default_name=str(ref))
-    if not path.exists():
+    if not exists:
         known = ", ".join(builtin_names())
         raise ScenarioError(str(ref), [f"no such file, and not a built-in scenario (built-ins: {known})"])
+    if not path.is_file():
+        raise ScenarioError(str(ref), ["not a regular file (a directory, FIFO or device cannot be a scenario)"])
     try:
         text = path.read_text()
     except (OSError, UnicodeDecodeError) as exc:
@@ -200,6 +206,10 @@ class _Problems:
         self.items.append(f"{where}: {what}")
 
 
+_LARGEST = 1e6  # no length, noise or gain in a scenario is this large; beyond it arithmetic overflows
+_LIMITS = {"iterations": 10_000_000, "L": 1001, "N": 100_000, "T_h": 1_000_000, "hybrid_spsa_steps": 10_000_000}
+
+
 def _type_name(v: object) -> str:
     return {bool: "boolean", int: "integer", float: "float", str: "string", list: "array", dict: "table"}.get(
         type(v), type(v).__name__
@@ -218,6 +228,9 @@ def _number(v: object, where: str, out: _Problems) -> float | None:
         return None
     if not math.isfinite(v):
         out.add(where, f"must be finite, got {v!r}")
+        return None
+    if abs(v) > _LARGEST:
+        out.add(where, f"must be at most {_LARGEST:g} in size (metres, seconds and gains alike), got {v!r}")
         return None
     return float(v)
 
@@ -287,6 +300,14 @@ def _check_optimizer(o: OptimizerSettings, where: str) -> list[str]:
         out.add(f"{w}eta", f"must be non-negative, got {o.eta}")
     if o.hybrid_spsa_steps < 0:
         out.add(f"{w}hybrid_spsa_steps", f"must be non-negative, got {o.hybrid_spsa_steps}")
+    for name, most in _LIMITS.items():
+        value = getattr(o, name)
+        if isinstance(value, int | float) and value > most:
+            out.add(f"{w}{name}", f"must be at most {most}, got {value}")
+    for name in ("c", "eta"):
+        value = getattr(o, name)
+        if isinstance(value, int | float) and abs(value) > _LARGEST:
+            out.add(f"{w}{name}", f"must be at most {_LARGEST:g}, got {value}")
     return out.items
 
 
