@@ -15,11 +15,13 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+import msgpack
 import numpy as np
 
 from logs.reader import Recorded, Recording
 from swarm.domain.errors import LogError, ProtocolError, ScenarioError
 from swarm.domain.scenario import Scenario, parse_scenario
+from transport import keys
 from transport.bus import Bus, key_matches
 from transport.messages import Event, RobotState, Targets, decode
 
@@ -139,37 +141,70 @@ def publish(
     end_s: float | None = None,
     run_id: str | None = None,
     sleep: Callable[[float], None] = time.sleep,
+    liveliness: dict[str, int] | None = None,
 ) -> int:
-    """Re-publish recorded messages in file order; returns how many were sent.
+    """Re-publish recorded messages in file order; returns how many messages were sent.
 
     rate: 1 = the recorded pace, 2 = twice as fast, 0 = as fast as possible.
-    topics: key expressions to keep (default: all but liveliness records).
+    topics: key expressions to keep (default: all).
     start_s/end_s: window in seconds from the first message.
     run_id: replace the run id (second key chunk) so the replay runs in its own namespace.
+    liveliness: if given, counts the liveliness changes put back (``"up"``, ``"down"``).
+
+    Recorded liveliness changes come back as liveliness tokens declared and
+    undeclared at their recorded times (all still declared are undeclared at
+    the end), except the recorder's own: the replay has its own recorder, or none.
     """
-    msgs: list[Recorded] = [m for m in rec.messages if m.kind != "liveliness"]
+    msgs: list[Recorded] = list(rec.messages)
     if not msgs:
         return 0
     t0 = msgs[0].log_time
     sent = 0
+    counts = liveliness if liveliness is not None else {}
+    counts.setdefault("up", 0)
+    counts.setdefault("down", 0)
+    tokens: dict[str, Any] = {}
     wall0 = time.monotonic()
-    for m in msgs:
-        rel = (m.log_time - t0) / 1e9
-        if start_s is not None and rel < start_s:
-            continue
-        if end_s is not None and rel > end_s:
-            break
-        if topics and not any(key_matches(t, m.topic) for t in topics):
-            continue
-        if rate > 0:
-            due = (rel - (start_s or 0.0)) / rate
-            ahead = due - (time.monotonic() - wall0)
-            if ahead > 0:
-                sleep(ahead)
-        key = m.topic
-        if run_id:
-            parts = key.split("/")
-            key = "/".join([parts[0], run_id, *parts[2:]])
-        bus.publish(key, m.data)
-        sent += 1
+    try:
+        for m in msgs:
+            rel = (m.log_time - t0) / 1e9
+            if start_s is not None and rel < start_s:
+                continue
+            if end_s is not None and rel > end_s:
+                break
+            if topics and not any(key_matches(t, m.topic) for t in topics):
+                continue
+            if rate > 0:
+                due = (rel - (start_s or 0.0)) / rate
+                ahead = due - (time.monotonic() - wall0)
+                if ahead > 0:
+                    sleep(ahead)
+            key = m.topic
+            if run_id:
+                parts = key.split("/")
+                key = "/".join([parts[0], run_id, *parts[2:]])
+            if m.kind == "liveliness":
+                _replay_liveliness(bus, key, m.data, tokens, counts)
+                continue
+            bus.publish(key, m.data)
+            sent += 1
+    finally:
+        for token in tokens.values():
+            token.close()
     return sent
+
+
+def _replay_liveliness(bus: Bus, key: str, data: bytes, tokens: dict[str, Any], counts: dict[str, int]) -> None:
+    parsed = keys.parse_alive(key)
+    if parsed is None or parsed[0] == "recorder":
+        return
+    try:
+        alive = bool(msgpack.unpackb(data).get("alive"))
+    except (ValueError, TypeError, AttributeError, msgpack.UnpackException):
+        return  # a damaged liveliness record: nothing to put back
+    if alive and key not in tokens:
+        tokens[key] = bus.declare_token(key)
+        counts["up"] += 1
+    elif not alive and key in tokens:
+        tokens.pop(key).close()
+        counts["down"] += 1

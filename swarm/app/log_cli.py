@@ -65,10 +65,11 @@ def replay_main(
             target_run = run_id or (rec.messages[0].topic.split("/")[1] if rec.messages else "default")
             wait_for_roles(bus, target_run, roles, 60.0, who="replay")
             t0 = time.perf_counter()
-            n = replay.publish(rec, bus, rate=rate, topics=topics or (), start_s=start, end_s=end, run_id=run_id)
+            alive: dict[str, int] = {}
+            n = replay.publish(rec, bus, rate=rate, topics=topics or (), start_s=start, end_s=end, run_id=run_id, liveliness=alive)
             for role in roles:  # let what is still queued reach them before the session closes
                 wait_for_departure(bus, target_run, role, 10.0)
-        print(f"published {n} messages in {time.perf_counter() - t0:.2f} s")
+        print(f"published {n} messages in {time.perf_counter() - t0:.2f} s, and {alive['up']} liveliness tokens ({alive['down']} withdrawn as recorded)")
         return 0
     summary = replay.summarize(rec)
     if as_json:
@@ -115,7 +116,7 @@ def add_parsers(sub: Any) -> None:
     p = sub.add_parser("replay", help="summarise, verify (--check) or re-publish (--publish) a recording")
     p.add_argument("log", type=Path, help="run.mcap")
     p.add_argument("--check", action="store_true", help="re-derive every recorded target from the recorded inputs")
-    p.add_argument("--publish", action="store_true", help="put every recorded message back on the bus")
+    p.add_argument("--publish", action="store_true", help="put every recorded message back on the bus, liveliness as tokens (all but the recorder's own)")
     p.add_argument("--rate", type=float, default=1.0, help="with --publish: 1 = recorded pace, 0 = as fast as possible")
     p.add_argument("--topics", action="append", metavar="KEYEXPR", help="with --publish: only these key expressions (repeatable)")
     p.add_argument("--start", type=float, metavar="S", help="with --publish: skip the first S seconds")

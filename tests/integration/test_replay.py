@@ -3,6 +3,7 @@
 import shutil
 import struct
 
+import msgpack
 import pytest
 from mcap.reader import make_reader
 from mcap.writer import Writer
@@ -87,6 +88,12 @@ def test_publish_loses_nothing(cli, convex150, tmp_path, rate):
     for chan in a:
         assert a[chan] == b[chan], f"channel {chan}: {len(a[chan])} recorded, {len(b[chan])} replayed"
     assert sum(len(v) for v in a.values()) == int(pub.stdout.split()[1]) - 1
+
+    # Liveliness comes back too, as tokens: every process of the run but the recorder was seen up.
+    def up(rec):
+        return {m.topic.split("/", 2)[2] for m in rec.messages if m.kind == "liveliness" and msgpack.unpackb(m.data)["alive"] and not m.topic.endswith("/recorder")}
+
+    assert up(original) and up(replayed) == up(original)
 
 
 def test_a_recording_cut_short_still_replays(cli, convex150, tmp_path):
