@@ -145,6 +145,7 @@ class Launcher:
         self._reported: list[Child] = []
         self.last_step = -1  # newest step whose targets were seen (live)
         self.events: list[Event] = []  # every event seen (live)
+        self._joiners: dict[int, int] = {}  # id(child) of robots started to join -> len(events) then
         self.port = self.port or free_port()
         self.run_id = self.run_id or f"{keys_safe(self.scenario.name)}-{secrets.token_hex(3)}"
         self.inbox = Inbox()
@@ -268,11 +269,24 @@ class Launcher:
         """Start (another) agent process for a robot of the team, e.g. one rejoining after a crash."""
         if robot_id not in self.scenario.ids:
             raise LaunchError(f"robot {robot_id!r} is not in the team ({', '.join(self.scenario.ids)})")
+        if self._run_over():
+            raise LaunchError(f"robot {robot_id} cannot join: the run is over (the coordinator is done)")
         extra = ["--join"] if join else []
         n = sum(1 for c in self.children if c.role == "robot" and c.id == robot_id)
-        return self._spawn(
+        child = self._spawn(
             "robot", robot_id, ["swarm", "robot", *self._common(), "--id", robot_id, "--wait-for", "coordinator,recorder", *extra], suffix=f".{n}" if n else ""
         )
+        if join:
+            self._joiners[id(child)] = len(self.events)  # events seen before it started
+        return child
+
+    def _run_over(self) -> bool:
+        return any(ev.kind == "done" and ev.source == "coordinator" for ev in self.events)
+
+    def _joined(self, c: Child) -> bool:
+        """Whether a robot started to join was admitted (said "joined") after it started."""
+        since = self._joiners.get(id(c))
+        return since is None or any(ev.kind == "joined" and ev.source == c.id for ev in self.events[since:])
 
     def _handle(self, item: tuple[str, Any]) -> Event | None:
         kind, value = item
@@ -319,6 +333,8 @@ class Launcher:
         deadline = time.monotonic() + 30.0
         for c in self.children:  # everyone exits by itself after the final step
             assert c.proc is not None
+            if not self._joined(c):
+                continue  # started to join, but the run ended first: stop() reaps it at once
             try:
                 c.proc.wait(timeout=max(0.1, deadline - time.monotonic()))
             except subprocess.TimeoutExpired:

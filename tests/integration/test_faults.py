@@ -1,6 +1,7 @@
 """Fault injection against real processes, asserted on the recorded MCAP and the summary."""
 
 import signal
+import time
 
 import pytest
 
@@ -19,6 +20,7 @@ def test_a_robot_killed_mid_run_is_lost_and_the_run_completes(swarm_run):
     with swarm_run("convex", iterations=80, seed=1, step_timeout=10) as swarm:
         swarm.wait_for_step(20)
         pid = swarm.robot_pid("r2")
+        before = swarm.step  # the newest step decided when the kill is sent
         swarm.signal_robot("r2", signal.SIGKILL)
         summary = swarm.wait()
     assert not pid_alive(pid)
@@ -26,7 +28,9 @@ def test_a_robot_killed_mid_run_is_lost_and_the_run_completes(swarm_run):
     lost = [e for e in log.events if e.kind == "lost"]
     assert [(e.robot_id, e.source) for e in lost] == [("r2", "coordinator")]
     k = lost[0].step
-    assert 20 <= k <= 25
+    # Lost at the first step it could not take part in, or one later (its state for the
+    # step in flight may have been sent just before the kill): not a wall-clock window.
+    assert before <= k <= before + 2, (before, k)
     # Every step was decided, r2 in the team before it was lost and not after.
     assert log.steps == list(range(80))
     assert all("r2" in log.targets[j].robot_ids for j in range(k))
@@ -150,3 +154,18 @@ def test_a_killed_recorder_leaves_a_readable_file_missing_at_most_about_a_second
     res = cli.run("replay", str(path))
     assert res.returncode == 0, res.stderr
     assert "cut short" in res.stdout and f"recovered {len(rec.messages)} messages" in res.stdout + res.stderr
+
+
+def test_rejoining_a_finished_run_is_refused_at_once(swarm_run):
+    from swarm.app.launcher import LaunchError
+
+    with swarm_run("convex", iterations=5, seed=1) as swarm:
+        deadline = time.monotonic() + 120
+        while not any(e.kind == "done" and e.source == "coordinator" for e in swarm.events()):
+            assert time.monotonic() < deadline, "the coordinator never finished"
+            time.sleep(0.05)
+        t0 = time.monotonic()
+        with pytest.raises(LaunchError, match="the run is over"):
+            swarm.rejoin("r2")
+        assert time.monotonic() - t0 < 5.0
+        swarm.wait()
