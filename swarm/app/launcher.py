@@ -313,10 +313,17 @@ class Launcher:
         return None
 
     def _wait_event(self, want: Callable[[Event], bool], what: str, timeout: float | None = None) -> Event:
-        deadline = time.monotonic() + (timeout or self.startup_timeout)
+        start = time.monotonic()
+        deadline = start + (timeout or self.startup_timeout)
+        next_say = start + 5.0
         while True:
             self._check_children()
             item = self.inbox.get(min(0.2, deadline - time.monotonic()))
+            if self.progress is not None and time.monotonic() >= next_say and self.last_step < 0:
+                # Start-up is never silent: say what is awaited and who is there already.
+                alive = f"{len(self.alive_robots)}/{len(self.scenario.robots)} robots up"
+                print(f"swarm run: waiting for {what} ({alive}, {time.monotonic() - start:.0f} s of {timeout or self.startup_timeout:g} s)", file=sys.stderr, flush=True)
+                next_say += 5.0
             if item is not None:
                 ev = self._handle(item)
                 if ev is not None and want(ev):
