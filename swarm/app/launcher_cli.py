@@ -174,6 +174,14 @@ def router_main(args: argparse.Namespace) -> int:
     from transport.zenoh_bus import ZenohBus
 
     opts = transport_options(args, mode="router")
+    exposed = [e for e in opts.listen if not any(h in e for h in ("/127.", "/localhost:", "/[::1]:"))]
+    if exposed and opts.secure is None:
+        print(
+            f"swarm router: warning: listening on {', '.join(exposed)} in the clear: any host that reaches it can publish into"
+            " the runs it routes (targets included); use --secure DIR (see 'swarm certs') across machines",
+            file=sys.stderr,
+            flush=True,
+        )
     with ZenohBus(opts):
         print(f"zenoh router listening on {', '.join(opts.listen)} (Ctrl-C to stop)", file=sys.stderr, flush=True)
         try:
@@ -226,7 +234,7 @@ def add_parsers(sub: Any) -> None:
     add_transport_arguments(p)
 
     p = sub.add_parser("router", help="run a Zenoh router (for multi-host set-ups)")
-    add_transport_arguments(p, listen_default="tcp/0.0.0.0:7447")
+    add_transport_arguments(p, listen_default="tcp/127.0.0.1:7447")  # other hosts: an explicit --listen, ideally --secure
 
 
 def dispatch(args: argparse.Namespace) -> int:

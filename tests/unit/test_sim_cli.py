@@ -181,3 +181,14 @@ def test_a_port_in_use_is_said_so(tmp_path: Path) -> None:
         argv = [sys.executable, "-m", "swarm", "robot", "convex", "--id", "r1", "--listen", f"tcp/127.0.0.1:{port}", "--startup-timeout", "1"]
         res = subprocess.run(argv, capture_output=True, text=True, timeout=60, cwd=tmp_path)
     assert res.returncode == 2 and f"--listen tcp/127.0.0.1:{port}: the address is already in use" in res.stderr, res.stderr
+
+
+def test_a_router_open_to_the_network_in_the_clear_warns() -> None:
+    proc = subprocess.Popen([sys.executable, "-m", "swarm", "router", "--listen", "tcp/0.0.0.0:0"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert proc.stderr is not None
+        first = proc.stderr.readline()
+    finally:
+        proc.terminate()
+        proc.communicate(timeout=30)
+    assert first.startswith("swarm router: warning: listening on tcp/0.0.0.0:0 in the clear"), first
