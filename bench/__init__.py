@@ -1,1 +1,1 @@
-"""Benchmarks: ``python -m bench runtime`` (and later ``quality``) write bench/results/."""
+"""Benchmarks: ``python -m bench runtime`` and ``quality`` write bench/results/local (``--out bench/results`` refreshes the committed results)."""

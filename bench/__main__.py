@@ -1,10 +1,17 @@
-"""``python -m bench runtime`` or ``python -m bench quality [--quick] [--environments ...]``: measure, then write bench/results/<name>.json and .md."""
+"""``python -m bench runtime`` or ``python -m bench quality [--quick] [--environments ...]``: measure, then write <name>.json and .md.
+
+Results go to bench/results/local (not tracked) unless ``--out`` says otherwise;
+``--out bench/results`` refreshes the committed ones.
+"""
 
 from __future__ import annotations
 
 import argparse
 import signal
 import sys
+
+
+LOCAL = "bench/results/local"  # untracked: a user's run never overwrites the committed results
 
 
 def _interrupt(signum: int, frame: object) -> None:
@@ -29,13 +36,13 @@ def _main(argv: list[str] | None) -> int:
     p.add_argument("--scale-iterations", type=int, default=50, help="steps per scaling run (default 50)")
     p.add_argument("--startup-timeout", type=float, default=90.0, help="seconds from launch to the coordinator's ready (default 90)")
     p.add_argument("--keep", default=None, metavar="DIR", help="keep every run's recording and logs here (default: kept only if a run fails)")
-    p.add_argument("--out", default="bench/results")
+    p.add_argument("--out", default=LOCAL, help=f"output directory (default {LOCAL}; --out bench/results refreshes the committed results)")
     q = sub.add_parser("quality", help="coverage J of explore, CAO, hybrid and SPSA against an offline oracle, on the built-ins and the held-out generated set")
     q.add_argument("--quick", action="store_true", help="2 seeds, 150 steps, convex and office0, explore and CAO, a cheap oracle (default --out bench/results/quick)")
     q.add_argument("--environments", metavar="NAMES", help="comma-separated: built-in names and/or generated FAMILY+SEED, e.g. office101,hall3 (default: built-ins + the test set)")
     q.add_argument("--seeds", metavar="N,N", help="run seeds (default 1,2)")
     q.add_argument("--workers", type=int, default=2, help="worker processes (default 2; 1 runs everything in this process)")
-    q.add_argument("--out", default=None, help="output directory (default bench/results)")
+    q.add_argument("--out", default=None, help=f"output directory (default {LOCAL}, or {LOCAL}/quick; --out bench/results refreshes the committed results)")
     args = parser.parse_args(argv)
     if args.which == "runtime":
         from bench.runtime import run
@@ -64,9 +71,9 @@ def _main(argv: list[str] | None) -> int:
         if args.seeds:
             chosen["seeds"] = [int(s) for s in args.seeds.split(",") if s]
         if args.quick:
-            quality.run(**{**quality.QUICK, **chosen}, workers=args.workers, out=args.out or "bench/results/quick", command=command)
+            quality.run(**{**quality.QUICK, **chosen}, workers=args.workers, out=args.out or f"{LOCAL}/quick", command=command)
         else:
-            quality.run(**chosen, workers=args.workers, out=args.out or "bench/results", command=command)
+            quality.run(**chosen, workers=args.workers, out=args.out or LOCAL, command=command)
     return 0
 
 

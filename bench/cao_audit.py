@@ -475,7 +475,7 @@ def main(argv: Sequence[str] | None = None) -> None:
 
     p = argparse.ArgumentParser(prog="python -m bench.cao_audit", description=__doc__.splitlines()[0])
     p.add_argument("--iterations", type=int, default=ITERATIONS)
-    p.add_argument("--out", default="bench/results", help="folder for cao_audit.md")
+    p.add_argument("--out", default="bench/results/local", help="folder for cao_audit.md (default bench/results/local, untracked; bench/results refreshes the committed one)")
     p.add_argument("--json", metavar="PATH", help="also write the results as JSON here")
     p.add_argument("--from-json", nargs="+", metavar="PATH", help="only rewrite the markdown from earlier --json files (their sections in order)")
     a = p.parse_args(argv)

@@ -101,7 +101,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--kills", type=int, default=4)
     p.add_argument("--iterations", type=int, default=600)
     p.add_argument("--seed", type=int, default=7)
-    p.add_argument("--out", type=Path, default=Path("bench/results"))
+    p.add_argument("--out", type=Path, default=Path("bench/results/local"), help="output directory (default bench/results/local, untracked; bench/results refreshes the committed figure)")
     args = p.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory() as run_dir:

@@ -305,8 +305,8 @@ def test_quick_flag_runs_the_quick_preset(monkeypatch: pytest.MonkeyPatch) -> No
     assert bench.__main__.main(["quality", "--quick", "--workers", "1"]) == 0
     assert seen["seeds"] == quality.QUICK["seeds"] and seen["iterations"] == quality.QUICK["iterations"]
     assert seen["scenarios"] == quality.QUICK["scenarios"] and seen["workers"] == 1
-    assert seen["out"] == "bench/results/quick"
+    assert seen["out"] == "bench/results/local/quick"
     assert seen["command"] == "python -m bench quality --quick --workers 1"
     seen.clear()
     assert bench.__main__.main(["quality"]) == 0
-    assert seen == {"workers": 2, "out": "bench/results", "command": "python -m bench quality"}
+    assert seen == {"workers": 2, "out": "bench/results/local", "command": "python -m bench quality"}
