@@ -25,7 +25,7 @@ from transport import keys
 from transport.bus import Bus, key_matches
 from transport.messages import Event, RobotState, Targets, decode
 
-__all__ = ["scenario_of", "RunLog", "parse_run", "publish", "summarize"]
+__all__ = ["RunLog", "drops_in_words", "parse_run", "publish", "scenario_of", "summarize"]
 
 
 def scenario_of(rec: Recording) -> Scenario:
@@ -117,6 +117,7 @@ def summarize(rec: Recording) -> dict[str, Any]:
             last[rid] = st.pose
     out["distance_m"] = {rid: round(d, 3) for rid, d in sorted(dist.items())}
     out["channels"] = dict(sorted(rec.topics().items()))
+    out.update(_file_facts(rec))
     out["dropped"] = {"malformed": dict(log.malformed), "duplicates": log.duplicates}
     for ev in log.events:
         if ev.kind == "done" and ev.source == "coordinator" and ev.detail:
@@ -129,6 +130,57 @@ def summarize(rec: Recording) -> dict[str, Any]:
         {"event": ev.kind, "robot": ev.robot_id, "step": ev.step} for ev in log.events if ev.kind in ("lost", "stale", "joined") and ev.source == "coordinator"
     ]
     return out
+
+
+def _file_facts(rec: Recording) -> dict[str, Any]:
+    """Size, time span, per-channel counts and rates, and chunking, as ``mcap info`` shows them."""
+    facts: dict[str, Any] = {"size_bytes": rec.path.stat().st_size if rec.path.exists() else rec.bytes_read}
+    if rec.messages:
+        t0, t1 = rec.messages[0].log_time, rec.messages[-1].log_time
+        facts["start_ns"], facts["end_ns"] = t0, t1
+        facts["duration_s"] = round((t1 - t0) / 1e9, 6)
+    per: dict[str, dict[str, Any]] = {}
+    for m in rec.messages:
+        c = per.setdefault(m.topic, {"count": 0, "type": m.kind, "first": m.log_time, "last": m.log_time})
+        c["count"] += 1
+        c["last"] = m.log_time
+    span = max(1e-9, facts.get("duration_s", 0.0))
+    facts["channel_info"] = {
+        t: {"count": c["count"], "type": c["type"], "rate_hz": round(c["count"] / span, 3) if c["count"] > 1 else 0.0} for t, c in sorted(per.items())
+    }
+    if rec.complete:
+        from mcap.reader import make_reader
+
+        try:
+            with open(rec.path, "rb") as f:
+                summary = make_reader(f).get_summary()
+        except Exception:  # the reader's own view of the index; the facts above do without it
+            summary = None
+        if summary is not None and summary.chunk_indexes:
+            idx = summary.chunk_indexes
+            facts["chunks"] = len(idx)
+            facts["compression"] = sorted({c.compression or "none" for c in idx})
+            facts["compressed_bytes"] = sum(c.compressed_size for c in idx)
+            facts["uncompressed_bytes"] = sum(c.uncompressed_size for c in idx)
+    return facts
+
+
+def drops_in_words(dropped: dict[str, Any]) -> str:
+    """``{"malformed": {"garbage": 1}, "duplicates": 2, "coordinator": {"late": 3}}`` as a sentence."""
+    parts: list[str] = []
+    for tag, n in sorted(dropped.get("malformed", {}).items()):
+        parts.append(f"{n} malformed ({str(tag).replace('_', ' ')}) in the file")
+    if dropped.get("duplicates"):
+        parts.append(f"{dropped['duplicates']} duplicate states in the file")
+    coord = dropped.get("coordinator")
+    if isinstance(coord, dict):
+        for tag, n in sorted(coord.items()):
+            what = str(tag).replace("malformed:", "malformed (").replace("_", " ")
+            what = what + ")" if what.startswith("malformed (") else what
+            parts.append(f"{n} {what} at the coordinator")
+    elif coord:
+        parts.append(f"at the coordinator: {coord}")
+    return "; ".join(parts) if parts else "none"
 
 
 def publish(

@@ -79,24 +79,52 @@ def replay_main(
     return 0
 
 
+def _size(n: float) -> str:
+    for unit in ("B", "KiB", "MiB", "GiB"):
+        if n < 1024 or unit == "GiB":
+            return f"{n:.0f} {unit}" if unit == "B" else f"{n:.1f} {unit}"
+        n /= 1024
+    return f"{n:.1f} GiB"
+
+
+def _when(ns: int) -> str:
+    return time.strftime("%Y-%m-%d %H:%M:%S", time.gmtime(ns / 1e9)) + f".{(ns // 1_000_000) % 1000:03d} UTC"
+
+
 def _print_summary(s: dict[str, Any]) -> None:
-    print(f"{s['file']}: {s['messages']} messages{'' if s['complete'] else ' (recording cut short)'}")
-    if "recovered" in s:
-        print(f"  {s['recovered']}")
-    print(f"  scenario {s.get('scenario')}  algorithm {s.get('algorithm', '?')}  seed {s.get('seed', '?')}")
+    """The summary in the style of ``mcap info`` / ``ros2 bag info``: one fact per line."""
+    from logs.replay import drops_in_words
+
+    state = "complete (summary and CRCs checked)" if s["complete"] else s.get("recovered", "recording cut short")
+    rows: list[tuple[str, str]] = [("file", s["file"]), ("size", f"{_size(s.get('size_bytes', 0))}, {state}")]
+    if "duration_s" in s:
+        rows.append(("duration", f"{s['duration_s']:.3f} s"))
+        rows.append(("start", _when(s["start_ns"])))
+        rows.append(("end", _when(s["end_ns"])))
+    if "chunks" in s:
+        ratio = s["uncompressed_bytes"] / max(1, s["compressed_bytes"])
+        rows.append(("compression", f"{', '.join(s['compression'])}: {s['chunks']} chunks, {_size(s['uncompressed_bytes'])} in {_size(s['compressed_bytes'])} ({ratio:.1f}x)"))
+    rows.append(("messages", f"{s['messages']} on {len(s['channels'])} channels"))
+    rows.append(("scenario", f"{s.get('scenario')}   algorithm {s.get('algorithm', '?')}   seed {s.get('seed', '?')}"))
     if "team" in s:
-        print("  team " + ", ".join(f"{r['id']} (r={r['range']:g} m)" for r in s["team"]))
-    print(f"  steps {s['steps']}")
+        rows.append(("team", ", ".join(f"{r['id']} (r={r['range']:g} m)" for r in s["team"])))
+    rows.append(("steps", str(s["steps"])))
     if "J" in s:
         J = s["J"]
-        print(f"  J first {J['first']:.4f}  best {J['best']:.4f} (step {J['best_step']})  last {J['last']:.4f}")
+        rows.append(("J", f"first {J['first']:.4f}   best {J['best']:.4f} (step {J['best_step']})   last {J['last']:.4f}"))
     if s["distance_m"]:
-        print("  distance travelled: " + ", ".join(f"{rid} {d:.2f} m" for rid, d in s["distance_m"].items()))
-    print("  messages per channel:")
+        rows.append(("distance", ", ".join(f"{rid} {d:.2f} m" for rid, d in s["distance_m"].items())))
+    rows.append(("dropped", drops_in_words(s["dropped"])))
+    rows.append(("robots lost", ", ".join(f"{x['robot']} at step {x['step']}" for x in s["lost"]) or "none"))
+    width = max(len(k) for k, _ in rows) + 1
+    for key, value in rows:
+        print(f"{key + ':':<{width}} {value}")
+    print("channels:")
+    info = s.get("channel_info", {})
+    print(f"  {'count':>7}  {'rate/s':>8}  {'type':<12} key")
     for topic, n in s["channels"].items():
-        print(f"    {n:7d}  {topic}")
-    print(f"  dropped: {s['dropped']}")
-    print(f"  robots lost: {s['lost'] or 'none'}")
+        c = info.get(topic, {})
+        print(f"  {n:>7}  {c.get('rate_hz', 0.0):>8.2f}  {c.get('type', '?'):<12} {topic}")
 
 
 def report_main(log: Path, *, out: Path, animate: Path | None = None) -> list[Path]:

@@ -1,5 +1,6 @@
 """Replay, verification and figures from a real recording."""
 
+import json
 import shutil
 import struct
 
@@ -221,3 +222,17 @@ def test_foxglove_export_validates_against_the_official_schemas(cli, convex150, 
             else:
                 assert channel.topic == "/coverage" and set(msg) >= {"timestamp", "value"}
     assert counts == {"/scene": 150, "/coverage": 150}
+
+
+def test_replay_summary_reads_like_mcap_info(cli, convex150):
+    _, out = convex150
+    res = cli.run("replay", str(out / "run.mcap"))
+    assert res.returncode == 0, res.stderr
+    text = res.stdout
+    for line in ("size:", "complete (summary and CRCs checked)", "duration:", "start:", "compression: zstd:", "messages:", "steps:       150", "dropped:     none", "robots lost: none"):
+        assert line in text, (line, text)
+    rows = [r.split() for r in text.splitlines() if r.strip().endswith("/robot/r1/state")]
+    assert len(rows) == 1 and rows[0][0] == "150" and float(rows[0][1]) > 0 and rows[0][2] == "robot_state", rows
+    js = json.loads(cli.run("replay", str(out / "run.mcap"), "--json").stdout)
+    assert js["channel_info"][next(t for t in js["channels"] if t.endswith("/robot/r1/state"))]["count"] == 150
+    assert js["compression"] == ["zstd"] and js["duration_s"] > 0
