@@ -11,7 +11,7 @@ from __future__ import annotations
 import json
 import time
 from collections import defaultdict
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 
 from coordinator.core import CoordinatorCore
@@ -50,7 +50,12 @@ class CoordinatorNode:
         start_step: int = 0,
         preload: Mapping[str, RobotState] | None = None,
         last_targets: bytes | None = None,
+        say: Callable[[str], None] | None = None,
+        say_every: float = 5.0,
     ) -> None:
+        self.say = say  # progress lines (start-up waits, steps), every ``say_every`` seconds; None: silent
+        self.say_every = say_every
+        self._next_say = 0.0
         self.core = core
         self.bus = bus
         self.run_id = run
@@ -185,11 +190,18 @@ class CoordinatorNode:
             # targets subscriber; its liveliness token is declared after that
             # subscriber and travels in order with it. Seeing both means the
             # targets will reach it.
-            deadline = time.monotonic() + self.startup_timeout
+            start = time.monotonic()
+            deadline = start + self.startup_timeout
+            self._next_say = start + self.say_every
             while self.start_step == 0 and not (self._ready == self.team and self.team <= self._alive):
-                if not self._pump(deadline):
+                if not self._pump(min(deadline, self._next_say) if self.say else deadline) and time.monotonic() >= deadline:
                     missing = ", ".join(sorted(self.team - (self._ready & self._alive)))
                     raise SwarmError(f"coordinator: robots {missing} not ready within {self.startup_timeout:g} s")
+                if self.say and time.monotonic() >= self._next_say:
+                    ready = self._ready & self._alive
+                    missing = ", ".join(sorted(self.team - ready))
+                    self.say(f"coordinator: waiting for {missing} ({len(ready)}/{len(self.team)} robots ready, {time.monotonic() - start:.0f} s of {self.startup_timeout:g} s)")
+                    self._next_say += self.say_every
             while self.start_step > 0 and not set(self.active) <= self._alive:
                 if not self._pump(deadline):
                     break  # resuming: go on with the robots that are still there
@@ -208,6 +220,9 @@ class CoordinatorNode:
                     self._published.pop(next(iter(self._published)))
                 self.bus.publish(keys.targets(self.run_id), data)
                 self.stats.steps = k + 1
+                if self.say and time.monotonic() >= self._next_say:
+                    self.say(f"coordinator: step {k + 1}/{self.core.iterations}  J={targets.J:.4f}  team {len(team)}/{len(self.team)}")
+                    self._next_say = time.monotonic() + self.say_every
             # The detail is JSON so the summary can count drops by reason.
             self._event("done", step=self.core.iterations - 1, detail=json.dumps({"dropped": dict(sorted(self.stats.drops.items()))}))
             if "recorder" in self.wait_for:

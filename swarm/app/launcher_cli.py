@@ -141,6 +141,7 @@ def coordinator_main(args: argparse.Namespace) -> int:
             start_step=start_step,
             preload=preload,
             last_targets=last_targets,
+            say=lambda line: print(line, file=sys.stderr, flush=True),
         )
         J = node.run()
     print(f"coordinator: {len(J)} steps, J last {J[-1]:.4f}, dropped {dict(node.stats.drops) or 'none'}")

@@ -29,3 +29,18 @@ def test_no_word_when_the_peers_are_there() -> None:
     assert lines == []
     for t in tokens:
         t.close()
+
+
+def test_the_coordinator_says_whom_it_waits_for() -> None:
+    from coordinator.core import CoordinatorCore
+    from coordinator.node import CoordinatorNode
+    from swarm.domain.scenario import load_scenario
+
+    bus = MemoryBus()
+    lines: list[str] = []
+    core = CoordinatorCore(load_scenario("convex").replace(algorithm="baseline").mission())
+    node = CoordinatorNode(core, bus, run="run1", startup_timeout=0.5, say=lines.append, say_every=0.1)
+    with pytest.raises(SwarmError, match="robots r1, r2, r3, r4 not ready within 0.5 s"):
+        node.run()
+    assert len(lines) >= 3, lines
+    assert all(line.startswith("coordinator: waiting for r1, r2, r3, r4 (0/4 robots ready, ") for line in lines), lines
