@@ -637,12 +637,6 @@ class Explorer:
             cov |= self._rays[float(self.ranges[i])].masks(self.map, block, p[None])[0]
         return float(values[cov].sum())
 
-    def _score(self, targets: np.ndarray, values: np.ndarray, block: np.ndarray) -> float:
-        cov = np.zeros(self.map.nx * self.map.ny, dtype=bool)
-        for i, p in enumerate(targets):
-            cov |= self._rays[float(self.ranges[i])].masks(self.map, block, p[None])[0]
-        return float(values[cov].sum())
-
     def _place(
         self,
         cand: np.ndarray,
