@@ -119,6 +119,45 @@ def test_learned_map_tells_walls_from_arcs_and_shadows() -> None:
     assert not m.wall[iy[4], ix[4]]  # on the range arc: no evidence of a wall
 
 
+def test_a_wall_smeared_by_range_noise_is_solid_only_where_it_is() -> None:
+    # The same wall (y = 5) measured twice with range errors of +-0.05 m: each edge marks
+    # its cells as wall, but the cells in front of the wall were also seen through.
+    m = LearnedMap((0.0, 0.0, 10.0, 10.0), 0.2)
+    robot = np.array([5.0, 1.0])
+    for top in (5.05, 4.95):
+        m.add(robot, np.array([[0.0, 0.0], [10.0, 0.0], [10.0, top], [0.0, top]]), 20.0)
+    front, wall = m.cell(np.array([[5.0, 4.9], [5.0, 5.1]]))[:2]
+    assert m.wall[front[0], wall[0]] and m.wall[front[1], wall[1]]  # both rows crossed by a wall edge
+    assert not m.solid()[front[0], wall[0]]  # seen through twice, crossed once: free
+    assert m.solid()[front[1], wall[1]]  # never seen through: the wall
+    assert m.copy().solid().tolist() == m.solid().tolist()
+
+
+def test_refinement_keeps_only_what_measured_better() -> None:
+    # Once at its targets the team tries one robot's move per step; the configuration it
+    # refines (the base) changes only to a try whose measured J was higher, one robot moved.
+    sc = load_scenario("obstacles3").replace(algorithm="explore", iterations=160)
+    accepted: list[tuple[float, float]] = []
+    original = Explorer._refine
+
+    def spy(self: Explorer, step: int, x: np.ndarray, feasible: Feasibility) -> np.ndarray | None:
+        before = None if self._base is None else (self._base.copy(), self._base_J)
+        out = original(self, step, x, feasible)
+        if before is not None and self._base is not None and not np.array_equal(before[0], self._base):
+            moved = np.hypot(*(self._base - before[0]).T)
+            assert np.count_nonzero(moved) == 1 and moved.max() <= self.max_step + 1e-9, moved
+            accepted.append((before[1], self._base_J))
+        return out
+
+    Explorer._refine = spy  # type: ignore[method-assign]
+    try:
+        simulate(sc)
+    finally:
+        Explorer._refine = original  # type: ignore[method-assign]
+    assert accepted, "no try was ever kept"
+    assert all(new > old for old, new in accepted), accepted
+
+
 def test_for_team_keeps_the_map() -> None:
     sc = load_scenario("obstacles5")
     mission = sc.mission()
