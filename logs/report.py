@@ -27,7 +27,7 @@ from swarm.domain.errors import LogError, SwarmError  # noqa: E402
 from swarm.domain.geometry import as_polygon, visibility_polygon  # noqa: E402
 from swarm.domain.scenario import Scenario, load_scenario, parse_scenario  # noqa: E402
 
-__all__ = ["RunData", "load_run", "figure", "animate"]
+__all__ = ["RunData", "animate", "check_animation_path", "figure", "load_run"]
 
 
 @dataclass
@@ -125,12 +125,26 @@ def figure(run: RunData, out: str | Path) -> Path:
     return out
 
 
+def check_animation_path(out: str | Path) -> str:
+    """The animation format of ``out`` (".gif", or ".mp4" when ffmpeg is there); SwarmError otherwise."""
+    suffix = Path(out).suffix.lower()
+    if suffix == ".mp4":
+        import shutil
+
+        if shutil.which("ffmpeg") is None:
+            raise SwarmError(f"--animate {out}: writing MP4 needs ffmpeg on the PATH, which this machine does not have; write a .gif instead")
+    elif suffix != ".gif":
+        raise SwarmError(f"--animate {out}: unknown animation format {suffix or '(no suffix)'!r}; use .gif (or .mp4 with ffmpeg)")
+    return suffix
+
+
 def animate(run: RunData, out: str | Path, *, frames: int = 60) -> Path:
     """A GIF of the monitored area over the run (needs the polygons of every step: MCAP input)."""
     from matplotlib.animation import FuncAnimation, PillowWriter
 
     if len(run.polygons) < 2:
         raise SwarmError("--animate needs a run.mcap (a summary.json holds no per-step polygons)")
+    suffix = check_animation_path(out)
     idx = np.unique(np.linspace(0, len(run.polygons) - 1, min(frames, len(run.polygons))).astype(int))
     fig, ax = plt.subplots(figsize=(6, 5.5))
 
@@ -145,6 +159,11 @@ def animate(run: RunData, out: str | Path, *, frames: int = 60) -> Path:
 
     anim = FuncAnimation(fig, draw, frames=len(idx))
     out = Path(out)
-    anim.save(out, writer=PillowWriter(fps=8))
+    if suffix == ".mp4":
+        from matplotlib.animation import FFMpegWriter
+
+        anim.save(out, writer=FFMpegWriter(fps=8))
+    else:
+        anim.save(out, writer=PillowWriter(fps=8))
     plt.close(fig)
     return out

@@ -129,8 +129,10 @@ def _print_summary(s: dict[str, Any]) -> None:
 
 def report_main(log: Path, *, out: Path, animate: Path | None = None) -> list[Path]:
     from logs.report import animate as make_gif
-    from logs.report import figure, load_run
+    from logs.report import check_animation_path, figure, load_run
 
+    if animate is not None:
+        check_animation_path(animate)  # before anything is written
     run = load_run(log)
     written = [figure(run, out)]
     if animate is not None:

@@ -192,3 +192,12 @@ def test_a_router_open_to_the_network_in_the_clear_warns() -> None:
         proc.terminate()
         proc.communicate(timeout=30)
     assert first.startswith("swarm router: warning: listening on tcp/0.0.0.0:0 in the clear"), first
+
+
+@pytest.mark.parametrize(("name", "expect"), [("x.avi", "unknown animation format '.avi'"), ("x", "unknown animation format '(no suffix)'")])
+def test_an_animation_format_that_cannot_be_written_is_refused_first(tmp_path: Path, capsys: pytest.CaptureFixture[str], name: str, expect: str) -> None:
+    assert cli.main(["sim", "convex", "--iterations", "2", "--out", str(tmp_path / "s"), "--quiet"]) == 0
+    fig = tmp_path / "f.png"
+    assert cli.main(["report", str(tmp_path / "s" / "summary.json"), "-o", str(fig), "--animate", str(tmp_path / name)]) == 2
+    assert expect in capsys.readouterr().err
+    assert not fig.exists()
