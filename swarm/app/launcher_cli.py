@@ -44,14 +44,17 @@ def run_main(
     step_timeout: float = 30.0,
     zenoh_config: Path | None = None,
     secure: Path | None = None,
+    insecure: bool = False,
     force: bool = False,
     run_id: str | None = None,
     quiet: bool = False,
 ) -> dict[str, Any]:
     """``swarm run``: the multi-process swarm; writes ``out/run.mcap`` and ``out/summary.json``.
 
-    secure: a ``swarm certs`` directory; every process then talks mutual TLS
-    under access control, each with its own certificate.
+    Secure by default: every process talks mutual TLS under access control,
+    each with its own certificate, from ``secure`` (a ``swarm certs``
+    directory) or else from a CA and certificates made for this run alone in
+    ``out/certs`` (keys owner-only). ``insecure`` runs in the clear instead.
     """
     from swarm.app.launcher import Launcher
 
@@ -65,8 +68,19 @@ def run_main(
         missing = [rid for rid in sc.ids if rid not in admitted]
         if missing:
             raise SecurityError(f"--secure {secure}: no certificate for robot {', '.join(missing)} (add it with 'swarm certs {secure} --robots {','.join(missing)}')")
+    if insecure and secure is not None:
+        raise SwarmError("--insecure and --secure contradict each other: choose one")
     out = claim_out_dir(out, sc, force=force)
     label = f"run {sc.name} ({sc.optimizer.algorithm}, seed {sc.seed}, {len(sc.robots)} robots)"
+    if secure is None and not insecure:
+        from swarm.app.certs import generate
+
+        secure = generate(out / "certs", list(sc.ids)).ca.parent  # a CA for this run alone
+        how = f"mutual TLS, certificates made for this run in {secure}"
+    elif secure is not None:
+        how = f"mutual TLS, certificates from {secure}"
+    else:
+        how = "IN THE CLEAR (--insecure): any process that reaches the hub can publish into this run, targets included"
     progress = Progress(label, enabled=not quiet)
     launcher = Launcher(
         scenario, sc, out, port=port, run_id=check_run_id(run_id) if run_id else "", step_timeout=step_timeout, zenoh_config=zenoh_config, secure=secure, progress=progress
@@ -74,6 +88,7 @@ def run_main(
     if not quiet:
         # What another process needs to join or record this run, before anything else.
         print(f"{label}: run id {launcher.run_id}  hub {launcher.hub}  output {out}", file=sys.stderr)
+        print(f"{label}: {how}", file=sys.stderr)
         print(f"{label}: starting recorder, coordinator and {len(sc.robots)} robot processes ...", file=sys.stderr)
     summary = launcher.run()
     if not quiet:
@@ -205,7 +220,8 @@ def add_parsers(sub: Any) -> None:
     p.add_argument("--port", type=int, default=0, help="hub port on 127.0.0.1 (default: a free one)")
     p.add_argument("--step-timeout", type=float, default=30.0, help="seconds the coordinator waits for a step's states")
     p.add_argument("--zenoh-config", type=Path, metavar="FILE", help="Zenoh JSON5 config for every process")
-    p.add_argument("--secure", type=Path, metavar="DIR", help="mutual TLS and access control for every process, certificates from DIR (see 'swarm certs')")
+    p.add_argument("--secure", type=Path, metavar="DIR", help="certificates from DIR (see 'swarm certs') instead of ones made for this run")
+    p.add_argument("--insecure", action="store_true", help="run in the clear: no TLS, no access control (any process on the link can publish targets)")
     p.add_argument("--quiet", action="store_true", help="no progress output")
 
     p = sub.add_parser("robot", help="one robot agent process (simulated sensor and motion)")
@@ -250,6 +266,7 @@ def dispatch(args: argparse.Namespace) -> int:
             step_timeout=args.step_timeout,
             zenoh_config=args.zenoh_config,
             secure=args.secure,
+            insecure=args.insecure,
             force=args.force,
             run_id=args.run_id,
             quiet=args.quiet,

@@ -141,7 +141,7 @@ def test_run_says_its_run_id_hub_and_output_first_and_takes_a_run_id(cli, tmp_pa
     res = cli.run("run", "convex", "--iterations", "3", "--run-id", "lab-7", "--out", str(out), timeout=180)
     assert res.returncode == 0, res.stderr
     first = res.stderr.splitlines()[0]
-    assert "run id lab-7" in first and "hub tcp/127.0.0.1:" in first and f"output {out}" in first, res.stderr
+    assert "run id lab-7" in first and "hub tls/127.0.0.1:" in first and f"output {out}" in first, res.stderr
     from logs.reader import read_recording
 
     topics = read_recording(out / "run.mcap").topics()

@@ -205,3 +205,48 @@ def test_replay_and_record_through_a_secure_router(secure_run, certs: Path, cli,
 
     kinds = [m.kind for m in read_recording(copy).messages]
     assert kinds.count("robot_state") == 160 and kinds.count("targets") == 40
+
+
+def _spoof(endpoint: str, run_id: str, steps: range, until) -> str:
+    """Publish forged targets for every step, over and over until ``until()``, from a session without the run's certificates."""
+    import numpy as np
+
+    from transport.messages import Targets
+
+    forged = [Targets(step=k, robot_ids=tuple(TEAM), targets=np.full((4, 2), 5.0), J=1.0).to_msgpack() for k in steps]
+    try:
+        with ZenohBus(ZenohOptions(connect=[endpoint])) as bus:
+            while not until():
+                for data in forged:
+                    bus.publish(keys.targets(run_id), data)
+                time.sleep(0.01)
+        return "session opened"
+    except Exception as exc:  # noqa: BLE001 - refused at the door is one of the outcomes
+        return f"refused: {exc}"
+
+
+@pytest.mark.parametrize("scheme", ["tcp", "tls"])
+def test_a_default_run_keeps_out_a_process_without_its_certificates(cli, tmp_path, scheme):
+    import re
+
+    out = tmp_path / "D"
+    iterations = 300
+    proc = cli.start("run", "convex", "--iterations", str(iterations), "--seed", "1", "--step-timeout", "20", "--out", str(out))
+    proc.wait_for_output("step 1/", 120)
+    hub = re.search(r"hub (tls/127\.0\.0\.1:(\d+))", proc.stderr)
+    run_id = re.search(r"run id (\S+)", proc.stderr)
+    assert hub and run_id and "mutual TLS, certificates made for this run" in proc.stderr, proc.stderr
+    assert (out / "certs" / "ca.key").stat().st_mode & 0o077 == 0  # the run's CA key is owner-only
+    outcome = _spoof(f"{scheme}/127.0.0.1:{hub.group(2)}", run_id.group(1), range(0, iterations + 50), until=lambda: proc.poll() is not None)
+    assert proc.wait(300) == 0, proc.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    # Whatever the stranger managed (a session to nowhere, or a refusal), the run is the undisturbed one.
+    assert summary["J"] == simulate(load_scenario("convex").replace(iterations=iterations, seed=1)).J, outcome
+    assert summary.get("dropped", {}).get("spoofed_targets", 0) == 0
+
+
+def test_insecure_says_what_it_means(cli, tmp_path):
+    res = cli.run("run", "convex", "--iterations", "3", "--insecure", "--out", str(tmp_path / "D"), timeout=180)
+    assert res.returncode == 0, res.stderr
+    assert "hub tcp/127.0.0.1:" in res.stderr and "IN THE CLEAR (--insecure)" in res.stderr
+    assert not (tmp_path / "D" / "certs").exists()
