@@ -17,7 +17,7 @@ import os
 import signal
 import threading
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import IO, Any
 
@@ -71,7 +71,11 @@ class Recorder:
         metadata: Mapping[str, Mapping[str, str]] | None = None,
         until_done: int | None = None,
         clock: Clock | None = None,
+        say: Callable[[str], None] | None = None,
+        quiet_after: float = 10.0,
     ) -> None:
+        self.say = say  # told once if nothing of the run arrives within ``quiet_after`` s
+        self.quiet_after = quiet_after
         self.bus = bus
         self.path = Path(path)
         self.run_id = run
@@ -157,9 +161,18 @@ class Recorder:
                 keys.event(self.run_id, "recorder"),
                 Event(kind="ready", source="recorder", detail=str(self.path), t_ns=self.clock.now_ns()).to_msgpack(),
             )
-            last_flush = time.monotonic()
+            last_flush = started = time.monotonic()
+            heard = False  # anything of the run other than our own messages
             while not self._stop.is_set():
                 item = self.inbox.get(0.2)
+                if item is not None and not item[1][0].endswith("/recorder"):
+                    heard = True
+                if not heard and self.say is not None and time.monotonic() - started >= self.quiet_after:
+                    self.say(
+                        f"recorder: nothing on {keys.run_space(self.run_id)} after {self.quiet_after:g} s: is --run-id {self.run_id!r} right?"
+                        " ('swarm run' prints its run id first; its processes talk TLS, so --secure OUT/certs too)"
+                    )
+                    heard = True  # said once
                 if time.monotonic() - last_flush >= FLUSH_S:
                     # Close the chunk in progress: a recorder killed now loses at most FLUSH_S of traffic.
                     with self._lock:

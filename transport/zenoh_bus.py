@@ -14,6 +14,7 @@ from __future__ import annotations
 import json
 import re
 import threading
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -130,6 +131,20 @@ class ZenohBus:
         self._publishers: dict[str, zenoh.Publisher] = {}
         self._lock = threading.Lock()
         self._handles: list[_Closer] = []
+
+    def linked(self) -> bool:
+        """Whether this session has a link to at least one other peer or router."""
+        info = self.session.info
+        return bool(list(info.peers_zid()) or list(info.routers_zid()))
+
+    def wait_linked(self, timeout: float) -> bool:
+        """Wait up to ``timeout`` s for a first link; True once there is one."""
+        deadline = time.monotonic() + timeout
+        while not self.linked():
+            if time.monotonic() >= deadline:
+                return False
+            time.sleep(0.05)
+        return True
 
     def __enter__(self) -> ZenohBus:
         return self

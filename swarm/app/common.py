@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, TextIO
 
@@ -27,6 +28,7 @@ __all__ = [
     "add_transport_arguments",
     "transport_options",
     "check_run_id",
+    "say_if_unlinked",
     "roles",
 ]
 
@@ -168,3 +170,14 @@ def check_run_id(run_id: str) -> str:
 
 def roles(text: str) -> list[str]:
     return [r for r in text.split(",") if r]
+
+
+def say_if_unlinked(bus: Any, connect: Sequence[str], who: str, *, wait: float = 3.0) -> None:
+    """Say at once (within ``wait`` s) that nothing answers at the ``--connect`` endpoints.
+
+    Not fatal: hand-started processes may come up in any order, and Zenoh keeps
+    trying; but a wrong address should not look like a slow peer.
+    """
+    if not connect or bus.wait_linked(wait):
+        return
+    print(f"{who}: no link to {', '.join(connect)} after {wait:g} s: nothing answers there (wrong address or port, or not started yet); still trying", file=sys.stderr, flush=True)

@@ -19,6 +19,7 @@ from swarm.app.common import (
     add_transport_arguments,
     check_run_id,
     claim_out_dir,
+    say_if_unlinked,
     roles,
     scenario_from_args,
     transport_options,
@@ -112,6 +113,7 @@ def robot_main(args: argparse.Namespace) -> int:
         raise ScenarioError(sc.source, [f"--id {args.id!r} is not in the team ({', '.join(ids)})"])
     core = make_robot(sc, ids.index(args.id), sc.world())
     with ZenohBus(transport_options(args)) as bus:
+        say_if_unlinked(bus, args.connect, f"robot {args.id}")
         agent = RobotAgent(
             core,
             bus,
@@ -146,6 +148,7 @@ def coordinator_main(args: argparse.Namespace) -> int:
         core, start_step, preload, last_targets = rebuild(read_recording(args.resume))
         print(f"coordinator: resuming at step {start_step} from {args.resume} ({len(preload)} of its states recorded)", flush=True)
     with ZenohBus(transport_options(args)) as bus:
+        say_if_unlinked(bus, args.connect, "coordinator")
         node = CoordinatorNode(
             core,
             bus,
@@ -180,7 +183,10 @@ def record_main(args: argparse.Namespace) -> int:
             extra={"scenario_ref": args.scenario, "algorithm": sc.optimizer.algorithm, "iterations": str(sc.optimizer.iterations), "run_id": args.run_id},
         )
     with ZenohBus(transport_options(args)) as bus:
-        rec = Recorder(bus, args.out, run=check_run_id(args.run_id), metadata=metadata, until_done=args.until_done)
+        say_if_unlinked(bus, args.connect, "recorder")
+        rec = Recorder(
+            bus, args.out, run=check_run_id(args.run_id), metadata=metadata, until_done=args.until_done, say=lambda line: print(line, file=sys.stderr, flush=True)
+        )
         n = rec.run()
     print(f"recorder: {n} messages on {len(rec.per_channel)} channels written to {args.out}")
     return 0

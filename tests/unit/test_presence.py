@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import time
+
 import pytest
 
 from swarm.domain.errors import SwarmError
@@ -44,3 +46,39 @@ def test_the_coordinator_says_whom_it_waits_for() -> None:
         node.run()
     assert len(lines) >= 3, lines
     assert all(line.startswith("coordinator: waiting for r1, r2, r3, r4 (0/4 robots ready, ") for line in lines), lines
+
+
+def test_a_recorder_hearing_nothing_of_its_run_says_so_once(tmp_path) -> None:
+    import threading
+
+    from logs.recorder import Recorder
+
+    bus = MemoryBus()
+    lines: list[str] = []
+    rec = Recorder(bus, tmp_path / "r.mcap", run="wrong-id", say=lines.append, quiet_after=0.3)
+    t = threading.Thread(target=rec.run, kwargs={"ready": True})
+    t.start()
+    try:
+        deadline = time.monotonic() + 5.0
+        while len(lines) < 1 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        time.sleep(0.5)  # and not again
+    finally:
+        rec.stop()
+        t.join(10)
+    assert len(lines) == 1 and "nothing on swarm/wrong-id/** after 0.3 s: is --run-id 'wrong-id' right?" in lines[0], lines
+
+
+def test_a_connect_to_nowhere_is_said_at_once(capsys: pytest.CaptureFixture[str]) -> None:
+    import socket
+
+    from swarm.app.common import say_if_unlinked
+    from transport.zenoh_bus import ZenohBus, ZenohOptions
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]  # free, and nothing will listen there
+    with ZenohBus(ZenohOptions(connect=[f"tcp/127.0.0.1:{port}"])) as bus:
+        say_if_unlinked(bus, [f"tcp/127.0.0.1:{port}"], "robot r1", wait=0.5)
+    err = capsys.readouterr().err
+    assert f"robot r1: no link to tcp/127.0.0.1:{port} after 0.5 s: nothing answers there" in err
