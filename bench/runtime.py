@@ -97,7 +97,7 @@ def _signal_name(status: int | None) -> str:
     return f"exit status {status}"
 
 
-def _run_swarm(ref: str, sc: Scenario, out: Path, *, step_timeout: float, startup_timeout: float) -> dict[str, Any]:
+def _run_swarm(ref: str, sc: Scenario, out: Path, *, step_timeout: float, startup_timeout: float, secure: Path | None = None) -> dict[str, Any]:
     """One ``swarm run`` with /proc polling; never raises for a failed run, describes it instead."""
     iterations = sc.optimizer.iterations
     res: dict[str, Any] = {"ok": False, "out": str(out)}
@@ -117,7 +117,7 @@ def _run_swarm(ref: str, sc: Scenario, out: Path, *, step_timeout: float, startu
         res.setdefault("warnings", []).append(msg)
         print(f"  {sc.name}: launcher warning: {msg}", file=sys.stderr)
 
-    launcher = Launcher(ref, sc, out, step_timeout=step_timeout, startup_timeout=startup_timeout, progress=progress, warn=warn)
+    launcher = Launcher(ref, sc, out, step_timeout=step_timeout, startup_timeout=startup_timeout, progress=progress, warn=warn, secure=secure)
     t_launch_ns = time.time_ns()
     t0 = time.perf_counter()
     watch = ProcWatch(launcher)
@@ -171,8 +171,11 @@ def _sim(sc: Scenario) -> tuple[Any, float, float]:
     return sim, 1e3 * sim.loop_s / sc.optimizer.iterations, percentile(steps_ms, 50)
 
 
-def _measure(ref: str, sc: Scenario, out: Path, *, step_timeout: float, startup_timeout: float, retries: int = 1) -> dict[str, Any]:
-    """sim then run on the same scenario and seed, plus the breakdown; one retry if a child was killed from outside."""
+def _measure(ref: str, sc: Scenario, out: Path, *, step_timeout: float, startup_timeout: float, retries: int = 1, secure_too: bool = False) -> dict[str, Any]:
+    """sim then run on the same scenario and seed, plus the breakdown; one retry if a child was killed from outside.
+
+    secure_too: also the same run under mutual TLS and access control (``row["secure"]``).
+    """
     t0 = time.perf_counter()
     sim, sim_ms, sim_median = _sim(sc)
     attempts = []
@@ -213,6 +216,17 @@ def _measure(ref: str, sc: Scenario, out: Path, *, step_timeout: float, startup_
         row["ratio_median"] = b["wall_ms_median"] / sim_median
     else:
         row.update({k: dist.get(k) for k in ("error", "failed_after_s", "exited_early", "diagnosis", "warnings", "out")})
+    if secure_too and dist["ok"]:
+        # The same run with mutual TLS and access control, as 'swarm run' does by default.
+        from swarm.app.certs import generate
+
+        certs = generate(out / "certs", list(sc.ids)).ca.parent
+        sec = _run_swarm(ref, sc, out / "secure", step_timeout=step_timeout, startup_timeout=startup_timeout, secure=certs)
+        if sec["ok"]:
+            sb = breakdown(out / "secure" / "run.mcap", sc)
+            row["secure"] = {"per_step_ms": sec["per_step_ms"], "per_step_ms_median": sb["wall_ms_median"], "startup_s": sec.get("startup_s"), "identical_J": sec["J"] == sim.J}
+        else:
+            row["secure"] = {"error": sec.get("error")}
     row["wall_s"] = time.perf_counter() - t0
     return row
 
@@ -251,7 +265,7 @@ def run(
         rows = []
         for ref in RUN_VS_SIM:
             sc = load_scenario(ref).replace(iterations=iterations)
-            row = _measure(ref, sc, work / ref, step_timeout=step_timeout, startup_timeout=startup_timeout)
+            row = _measure(ref, sc, work / ref, step_timeout=step_timeout, startup_timeout=startup_timeout, secure_too=True)
             failed |= not row["ok"]
             rows.append(row)
             print(_line(row), file=sys.stderr)

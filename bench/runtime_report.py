@@ -36,18 +36,24 @@ def markdown(results: dict[str, Any]) -> str:
         "ms per step: mean = loop time / steps; median over steps (robust to bursts of other work on a shared machine). "
         "Σ pieces: the replayed compute of one step done serially (see below), which should be close to sim's median.",
         "",
-        "| scenario | robots | sim mean | sim median | Σ pieces | run mean | run median | run / sim (medians) | run start-up s | same J |",
-        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---|",
+        "Secure: the same run with mutual TLS and access control, as `swarm run` does by default (`--insecure`: the plain columns).",
+        "",
+        "| scenario | robots | sim mean | sim median | Σ pieces | run mean | run median | run / sim (medians) | secure run median | secure / plain (medians) | run start-up s | secure start-up s | same J (plain, secure) |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|",
     ]
     for r in results.get("run_vs_sim", []):
         if r["ok"]:
+            sec = r.get("secure", {})
+            sec_ms = sec.get("per_step_ms_median")
             lines.append(
                 f"| {r['scenario']} | {r['robots']} | {r['sim_per_step_ms']:.2f} | {r['sim_per_step_ms_median']:.2f} | "
                 f"{r['breakdown']['compute_serial_ms']:.2f} | {r['run_per_step_ms']:.2f} | {r['run_per_step_ms_median']:.2f} | "
-                f"{r['ratio_median']:.2f} | {_f(r['run_startup_s'])} | {'yes' if r['identical_J'] else 'NO'} |"
+                f"{r['ratio_median']:.2f} | {_f(sec_ms, '.2f') if sec_ms is not None else sec.get('error', '–')} | "
+                f"{_f(sec_ms / r['run_per_step_ms_median'], '.2f') if sec_ms is not None else '–'} | {_f(r['run_startup_s'])} | {_f(sec.get('startup_s'))} | "
+                f"{'yes' if r['identical_J'] else 'NO'}, {('yes' if sec.get('identical_J') else 'NO') if sec_ms is not None else '–'} |"
             )
         else:
-            lines.append(f"| {r['scenario']} | {r['robots']} | {r['sim_per_step_ms']:.2f} | {r['sim_per_step_ms_median']:.2f} | – | FAILED | | | | |")
+            lines.append(f"| {r['scenario']} | {r['robots']} | {r['sim_per_step_ms']:.2f} | {r['sim_per_step_ms_median']:.2f} | – | FAILED | | | | | | | |")
     rows = [r for r in results.get("run_vs_sim", []) + results.get("scaling", []) if r["ok"]]
     lines += [
         "",

@@ -240,7 +240,8 @@ def _results():
     }  # fmt: skip
     ok = {"scenario": "convex", "robots": 4, "processes": 6, "iterations": 100, "ok": True, "sim_per_step_ms": 4.0, "sim_per_step_ms_median": 3.9,
           "run_startup_s": 1.1, "run_per_step_ms": 11.0, "run_per_step_ms_median": 10.0, "ratio": 2.75, "ratio_median": 2.56,
-          "identical_J": True, "breakdown": breakdown, **common}  # fmt: skip
+          "identical_J": True, "breakdown": breakdown, **common,
+          "secure": {"per_step_ms": 13.0, "per_step_ms_median": 12.5, "startup_s": 1.6, "identical_J": True}}  # fmt: skip
     lossy = {**breakdown, "optimizer_replayed_steps": 20, "expected_states": 200, "missing_states": 1, "missing_examples": ["r3 at step 20"], "missing_steps": []}
     scale_ok = {**ok, "scenario": "scattered4", "iterations": 50, "breakdown": lossy}
     failed = {
@@ -275,7 +276,7 @@ def test_markdown_is_generated_from_the_json_dict():
     assert "`python -m bench runtime`" in first
     assert f"os.cpu_count() = {os.cpu_count()}" in first and platform.platform() in first
     assert md == runtime_report.markdown(json.loads(json.dumps(results)))  # only what the JSON holds
-    assert "| convex | 4 | 4.00 | 3.90 | 6.22 | 11.00 | 10.00 | 2.56 | 1.1 | yes |" in md
+    assert "| convex | 4 | 4.00 | 3.90 | 6.22 | 11.00 | 10.00 | 2.56 | 12.50 | 1.25 | 1.1 | 1.6 | yes, yes |" in md  # secure beside plain
     assert "| convex | 4 | 10.00 (11.00, 30.0) | 5.02 | 4.98 | 100 | 700 (9000) |" in md  # rest / floor = 4.98 ms / 50 us
     assert "| 64 | 66 | FAILED |" in md
     assert "| yes, first 20 of 50 steps |" in md
