@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -194,7 +195,10 @@ def test_a_router_open_to_the_network_in_the_clear_warns() -> None:
     assert first.startswith("swarm router: warning: listening on tcp/0.0.0.0:0 in the clear"), first
 
 
-@pytest.mark.parametrize(("name", "expect"), [("x.avi", "unknown animation format '.avi'"), ("x", "unknown animation format '(no suffix)'")])
+_NO_FFMPEG = [("x.mp4", "writing MP4 needs ffmpeg on the PATH")] if shutil.which("ffmpeg") is None else []
+
+
+@pytest.mark.parametrize(("name", "expect"), [("x.avi", "unknown animation format '.avi'"), ("x", "unknown animation format '(no suffix)'"), *_NO_FFMPEG])
 def test_an_animation_format_that_cannot_be_written_is_refused_first(tmp_path: Path, capsys: pytest.CaptureFixture[str], name: str, expect: str) -> None:
     assert cli.main(["sim", "convex", "--iterations", "2", "--out", str(tmp_path / "s"), "--quiet"]) == 0
     fig = tmp_path / "f.png"
