@@ -171,8 +171,11 @@ def generate(cert_dir: Path, robots: Sequence[str], *, hosts: Sequence[str] = ()
     (with a new key). So ``swarm certs DIR --robots r5`` adds a robot.
     """
     ids = _check_ids(list(robots))
-    if days < 1:
-        raise CertError(f"--days must be >= 1, got {days}")
+    if not 1 <= days <= 36500:
+        raise CertError(f"--days must be between 1 and 36500 (100 years), got {days}")
+    for host in hosts:
+        if not host or not host.isascii() or any(c.isspace() or c in "/\\" for c in host):
+            raise CertError(f"--host {host!r}: expected an ASCII DNS name or IP address")
     cert_dir = Path(cert_dir)
     try:
         cert_dir.mkdir(parents=True, exist_ok=True)

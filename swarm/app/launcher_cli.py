@@ -61,6 +61,8 @@ def run_main(
 
     if not 0 <= port <= 65535:
         raise SwarmError(f"--port {port}: out of range (0-65535; 0 picks a free one)")
+    if not 0.05 <= step_timeout <= 86400:  # also refuses nan
+        raise SwarmError(f"--step-timeout {step_timeout}: must be between 0.05 and 86400 seconds")
     sc = load_scenario(scenario).replace(algorithm=algorithm, iterations=iterations, seed=seed)
     if secure is not None:
         from transport.security import SecureConfig, SecurityError
@@ -136,6 +138,8 @@ def coordinator_main(args: argparse.Namespace) -> int:
     from coordinator.node import CoordinatorNode
     from transport.zenoh_bus import ZenohBus
 
+    if not 0.05 <= args.step_timeout <= 86400:  # also refuses nan
+        raise SwarmError(f"--step-timeout {args.step_timeout}: must be between 0.05 and 86400 seconds")
     sc = scenario_from_args(args)
     mission = sc.mission()  # the team, settings and free area: never the obstacles
     core, start_step = CoordinatorCore(mission), 0
@@ -173,6 +177,11 @@ def record_main(args: argparse.Namespace) -> int:
     from logs.recorder import Recorder, default_metadata
     from transport.zenoh_bus import ZenohBus
 
+    out = Path(args.out)
+    if out.is_dir() or (out.exists() and not out.is_file()):
+        raise SwarmError(f"--out {out}: is a directory (or not a regular file); give the MCAP file to write, e.g. {out / 'run.mcap'}")
+    if not out.parent.is_dir():
+        raise SwarmError(f"--out {out}: {out.parent} is not a directory")
     metadata: dict[str, dict[str, str]] = {}
     if args.scenario:
         sc = scenario_from_args(args)

@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import Any
 
 from swarm.app.common import add_transport_arguments, transport_options
+from swarm.domain.errors import SwarmError
 
 __all__ = ["add_parsers", "dispatch", "replay_main", "report_main"]
 
@@ -43,6 +44,13 @@ def replay_main(
         print(f"{log}: recording cut short; recovered {len(rec.messages)} messages ({rec.bytes_read} bytes) up to the last whole record", file=sys.stderr)
     if export_foxglove is not None:
         from logs.foxglove import export_foxglove as export
+
+        if export_foxglove.is_dir() or (export_foxglove.exists() and not export_foxglove.is_file()):
+            raise SwarmError(f"--export-foxglove {export_foxglove}: is a directory (or not a regular file); give the MCAP file to write")
+        try:
+            export_foxglove.parent.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise SwarmError(f"--export-foxglove {export_foxglove}: cannot create {export_foxglove.parent}: {exc.strerror or exc}") from exc
 
         n = export(rec, export_foxglove)
         print(f"wrote {n} Foxglove messages (/scene, /coverage) to {export_foxglove}")

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 import tomllib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -155,6 +156,8 @@ class Scenario:
         if opt:
             sc = dataclasses.replace(sc, optimizer=dataclasses.replace(sc.optimizer, **opt))
         problems = _check_optimizer(sc.optimizer, "command line")
+        if "seed" in top and (isinstance(sc.seed, bool) or not isinstance(sc.seed, int) or not 0 <= sc.seed <= _MAX_SEED):
+            problems.append(f"--seed: must be between 0 and 2^63 - 1, got {sc.seed}")
         if problems:
             raise ScenarioError(self.source, problems)
         return sc
@@ -207,6 +210,14 @@ class _Problems:
 
 
 _LARGEST = 1e6  # no length, noise or gain in a scenario is this large; beyond it arithmetic overflows
+_MAX_ROBOTS = 1024
+_MAX_VERTICES = 4096  # boundary and obstacles together: visibility cost grows with the edges in range
+_MAX_NOISE = 1.0  # metres of pose or range noise std: beyond it a sensor says nothing
+_MAX_SEED = 2**63 - 1
+_MAX_TEXT = 1 << 20  # bytes of scenario TOML
+_ID = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
+_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
+RESERVED_IDS = frozenset({"coordinator", "recorder", "launcher", "router", "replay", "ca"})  # names of the run's other processes and certificates
 _LIMITS = {"iterations": 10_000_000, "L": 1001, "N": 100_000, "T_h": 1_000_000, "hybrid_spsa_steps": 10_000_000}
 
 
@@ -313,20 +324,28 @@ def _check_optimizer(o: OptimizerSettings, where: str) -> list[str]:
 
 def parse_scenario(text: str, *, source: str = "<memory>", default_name: str = "scenario") -> Scenario:
     """Parse and validate scenario TOML text; ``source`` names it in errors."""
+    if len(text) > _MAX_TEXT:
+        raise ScenarioError(source, [f"{len(text)} characters: a scenario is at most {_MAX_TEXT} (1 MiB)"])
     try:
         doc = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(source, [f"not valid TOML: {exc}"]) from exc
+    except RecursionError:
+        raise ScenarioError(source, ["not valid TOML here: nested too deeply"]) from None
+    except ValueError as exc:  # e.g. an integer of more than 4300 digits
+        raise ScenarioError(source, [f"not valid TOML here: {exc}"]) from exc
     out = _Problems()
     _unknown(doc, _TOP, "", out)
 
     name = doc.get("name", default_name)
-    if not isinstance(name, str) or not name:
-        out.add("name", f"expected a non-empty string, got {name!r}")
-        name = default_name
+    if not isinstance(name, str) or not _NAME.match(name):
+        # The name becomes a directory and a key expression: no path separators, no escapes.
+        shown = name if not isinstance(name, str) or len(name) <= 80 else name[:80] + "..."
+        out.add("name", f"must be 1-64 ASCII letters, digits, '_', '.' or '-', starting with a letter or digit; got {shown!r}")
+        name = default_name if _NAME.match(default_name) else "scenario"
     seed = _integer(doc.get("seed", 0), "seed", out)
-    if seed is not None and seed < 0:
-        out.add("seed", f"must be non-negative, got {seed}")
+    if seed is not None and not 0 <= seed <= _MAX_SEED:
+        out.add("seed", f"must be between 0 and 2^63 - 1, got {seed}")
 
     env = doc.get("environment")
     boundary: np.ndarray | None = None
@@ -350,7 +369,13 @@ def parse_scenario(text: str, *, source: str = "<memory>", default_name: str = "
                     if boundary is not None and not Polygon(boundary).buffer(1e-9).contains(Polygon(poly)):
                         out.add(f"environment.obstacles[{i}]", f"{_fmt_polygon(poly)} lies (partly) outside the boundary")
 
+    if boundary is not None and len(boundary) + sum(len(o) for o in obstacles) > _MAX_VERTICES:
+        out.add("environment", f"{len(boundary) + sum(len(o) for o in obstacles)} vertices in the boundary and obstacles: at most {_MAX_VERTICES}")
     sensor = _section(doc, "sensor", SensorSettings, out)
+    if sensor is not None:
+        for fname in ("pose_noise", "range_noise"):
+            if getattr(sensor, fname) > _MAX_NOISE:
+                out.add(f"sensor.{fname}", f"must be at most {_MAX_NOISE:g} m, got {getattr(sensor, fname)}")
     optimizer = _section(doc, "optimizer", OptimizerSettings, out)
     body = doc.get("robot", {})
     radius = 0.15
@@ -473,6 +498,9 @@ def _robots(v: object, out: _Problems) -> list[RobotSpec]:
     if not isinstance(v, list) or not v:
         out.add("robots", f"expected a non-empty array of tables [[robots]], got {v!r}")
         return []
+    if len(v) > _MAX_ROBOTS:
+        out.add("robots", f"{len(v)} robots: a team has at most {_MAX_ROBOTS}")
+        return []
     robots: list[RobotSpec] = []
     seen: dict[str, int] = {}
     for i, rb in enumerate(v):
@@ -482,9 +510,11 @@ def _robots(v: object, out: _Problems) -> list[RobotSpec]:
             continue
         _unknown(rb, _ROBOT, f"{where}.", out)
         rid = rb.get("id", f"r{i + 1}")
-        if not isinstance(rid, str) or not rid or not rid.replace("_", "").replace("-", "").isalnum():
-            out.add(f"{where}.id", f"must be a non-empty string of letters, digits, '-' or '_', got {rid!r}")
+        if not isinstance(rid, str) or not _ID.match(rid):
+            out.add(f"{where}.id", f"must be 1-64 ASCII letters, digits, '-' or '_', got {rid!r}")
             rid = f"r{i + 1}"
+        elif rid in RESERVED_IDS:
+            out.add(f"{where}.id", f"{rid!r} is reserved (it names another process of the run: {', '.join(sorted(RESERVED_IDS))})")
         elif rid in seen:
             out.add(f"{where}.id", f"{rid!r} is already used by robots[{seen[rid]}]")
         seen.setdefault(rid, i)

@@ -236,3 +236,9 @@ def test_replay_summary_reads_like_mcap_info(cli, convex150):
     js = json.loads(cli.run("replay", str(out / "run.mcap"), "--json").stdout)
     assert js["channel_info"][next(t for t in js["channels"] if t.endswith("/robot/r1/state"))]["count"] == 150
     assert js["compression"] == ["zstd"] and js["duration_s"] > 0
+
+
+def test_export_foxglove_into_a_directory_is_refused(cli, convex150, tmp_path):
+    _, out = convex150
+    res = cli.run("replay", str(out / "run.mcap"), "--export-foxglove", str(tmp_path))
+    assert res.returncode == 2 and "is a directory" in res.stderr and "Traceback" not in res.stderr, res.stderr

@@ -324,6 +324,24 @@ BAD = [
     Bad("sim_start_outside", ENV + _robots("start = [-1.0, 5.0]\nrange = 3"), ("robots[0].start", "[-1.0, 5.0]", "outside"), command="sim"),
     Bad("sim_negative_range_noise", VALID + "[sensor]\nrange_noise = -1\n", ("sensor.range_noise", "-1"), command="sim"),
     Bad("sim_iterations_override", VALID, ("--iterations", "at least 1", "got 0"), command="sim", args=("--iterations", "0")),
+    # Limits: nothing a file says can end the process or escape where it should go.
+    Bad("huge_L", VALID + "[optimizer]\nL = 10000001\n", ("optimizer.L", "at most 1001"), command="sim", args=("--iterations", "3")),
+    Bad("huge_N", VALID + "[optimizer]\nN = 100000000\n", ("optimizer.N", "at most 100000"), command="sim", args=("--iterations", "3")),
+    Bad("huge_range", ENV + _robots("start = [1.0, 1.0]\nrange = 1e300"), ("robots[0].range", "at most 1e+06"), command="sim", args=("--iterations", "3")),
+    Bad("huge_eta", VALID + "[optimizer]\neta = 1e308\n", ("optimizer.eta", "at most 1e+06"), command="sim", args=("--iterations", "3")),
+    Bad("deep_nesting", "a = " + "[" * 5000 + "]" * 5000 + "\n" + VALID, ("nested too deeply",), command="sim", args=("--iterations", "3")),
+    Bad("huge_integer", "seed = " + "9" * 5000 + "\n" + VALID, ("not valid toml",), command="sim", args=("--iterations", "3")),
+    Bad("long_name", 'name = "' + "n" * 5000 + '"\n' + VALID, ("name", "1-64 ascii"), command="sim", args=("--iterations", "3")),
+    Bad("escaping_name", 'name = "../../etc"\n' + VALID, ("name", "'../../etc'"), command="sim", args=("--iterations", "3")),
+    Bad("ansi_name", 'name = "a\\u001b[31mred"\n' + VALID, ("name",), command="sim", args=("--iterations", "3")),
+    Bad("non_ascii_id", ENV + _robots('start = [1.0, 1.0]\nrange = 3.0\nid = "röbot"'), ("robots[0].id", "ascii"), command="sim", args=("--iterations", "3")),
+    Bad("reserved_id", ENV + _robots('start = [1.0, 1.0]\nrange = 3.0\nid = "coordinator"'), ("robots[0].id", "reserved"), command="sim", args=("--iterations", "3")),
+    Bad("long_id", ENV + _robots(f'start = [1.0, 1.0]\nrange = 3.0\nid = "{"r" * 65}"'), ("robots[0].id", "1-64"), command="sim", args=("--iterations", "3")),
+    Bad("too_many_robots", ENV + _robots(*["start = [1.0, 1.0]\nrange = 3.0"] * 1025), ("robots", "at most 1024"), command="sim", args=("--iterations", "3")),
+    Bad("too_many_vertices", _env(boundary="[" + ", ".join(f"[{5 + 4 * __import__('math').cos(k / 800):.6f}, {5 + 4 * __import__('math').sin(k / 800):.6f}]" for k in range(5000)) + "]") + ROBOT, ("environment", "at most 4096"), command="sim", args=("--iterations", "3")),
+    Bad("huge_range_noise", VALID + "[sensor]\nrange_noise = 1000\n", ("sensor.range_noise", "at most 1 m"), command="sim", args=("--iterations", "3")),
+    Bad("seed_too_big", "seed = 18446744073709551616\n" + VALID, ("seed", "2^63"), command="sim", args=("--iterations", "3")),
+    Bad("negative_seed_override", VALID, ("--seed", "got -1"), command="sim", args=("--iterations", "3", "--seed", "-1")),
 ]
 
 

@@ -205,3 +205,25 @@ def test_an_animation_format_that_cannot_be_written_is_refused_first(tmp_path: P
     assert cli.main(["report", str(tmp_path / "s" / "summary.json"), "-o", str(fig), "--animate", str(tmp_path / name)]) == 2
     assert expect in capsys.readouterr().err
     assert not fig.exists()
+
+
+@pytest.mark.parametrize(
+    ("argv", "expect"),
+    [
+        (["certs", "C", "--robots", "r1", "--days", "1000000000"], "--days must be between 1 and 36500"),
+        (["certs", "C", "--robots", "r1", "--host", "rö.lan"], "--host 'rö.lan': expected an ASCII DNS name"),
+        (["record", "--out", "."], "--out .: is a directory"),
+        (["record", "--out", "nowhere/x.mcap"], "nowhere is not a directory"),
+        (["run", "convex", "--step-timeout", "nan", "--quiet"], "--step-timeout nan: must be between"),
+        (["run", "convex", "--step-timeout", "0", "--quiet"], "--step-timeout 0.0: must be between"),
+        (["coordinator", "convex", "--step-timeout", "-1"], "--step-timeout -1.0: must be between"),
+        (["sim", "convex", "--seed", "-1", "--quiet"], "--seed: must be between 0 and 2^63 - 1, got -1"),
+        (["sim", "convex", "--out", "f.txt", "--quiet"], "--out f.txt: exists and is not a directory"),
+    ],
+)
+def test_bad_command_lines_exit_2_naming_the_flag(tmp_path: Path, argv: list[str], expect: str) -> None:
+    (tmp_path / "f.txt").write_text("a file, not a directory")
+    res = subprocess.run([sys.executable, "-m", "swarm", *argv], capture_output=True, text=True, timeout=60, cwd=tmp_path)
+    assert res.returncode == 2, res.stdout + res.stderr
+    assert expect in res.stderr and "Traceback" not in res.stderr, res.stderr
+
