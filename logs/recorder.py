@@ -121,6 +121,8 @@ class Recorder:
             publish_ns = int(getattr(decode(payload), "t_ns", recv_ns)) or recv_ns
         except ProtocolError:
             pass
+        if not 0 <= publish_ns < 2**64:  # a sender's clock is not trusted with the file's u64 field
+            publish_ns = recv_ns
         assert self._writer is not None
         with self._lock:
             self._writer.add_message(self._channel(key), log_time=recv_ns, data=payload, publish_time=publish_ns, sequence=self.count)
@@ -196,7 +198,7 @@ class Recorder:
                         ev = decode(value)
                     except ProtocolError:
                         continue
-                    if isinstance(ev, Event) and ev.kind in ("done", "error"):
+                    if isinstance(ev, Event) and ev.kind in ("done", "error") and ev.source == keys.parse_event(key):  # the key is the sender
                         if ev.source == "coordinator":
                             coordinator_done = True
                             if ev.kind == "error":

@@ -88,6 +88,18 @@ def parse_robot_state(key: str) -> str | None:
     return None
 
 
+def parse_event(key: str) -> str | None:
+    """The source in an event key (``swarm/<run>/event/<source>``), or None.
+
+    The key a message arrived on is who sent it (access control binds keys to
+    certificates); a ``source`` field inside the message is only a claim.
+    """
+    parts = key.split("/")
+    if len(parts) == 4 and parts[0] == ROOT and parts[2] == "event":
+        return parts[3]
+    return None
+
+
 def parse_alive(key: str) -> tuple[str, str | None] | None:
     """(role, robot id or None) of a liveliness key, or None."""
     parts = key.split("/")

@@ -309,7 +309,7 @@ def decode(data: bytes) -> RobotState | Targets | Event:
     if head is None:
         raise ProtocolError("too_large", f"{len(data)} bytes")
     kind = head.get("type") if isinstance(head, dict) else None
-    if kind not in MESSAGE_TYPES:
+    if not isinstance(kind, str) or kind not in MESSAGE_TYPES:  # a list or a map as the type is not hashable
         raise ProtocolError("wrong_type", f"unknown message type {kind!r}")
     return MESSAGE_TYPES[kind].from_msgpack(data)
 

@@ -237,9 +237,11 @@ class Launcher:
 
     def _on_event(self, key: str, payload: bytes) -> None:
         try:
-            self.events.append(Event.from_msgpack(payload))
+            ev = Event.from_msgpack(payload)
         except ProtocolError:
-            pass
+            return
+        if ev.source == keys.parse_event(key):  # who sent it is the key, not what it says
+            self.events.append(ev)
 
     def _on_targets(self, key: str, payload: bytes) -> None:
         try:
@@ -296,11 +298,13 @@ class Launcher:
             if parsed and parsed[0] == "robot" and parsed[1]:
                 (self.alive_robots.add if up else self.alive_robots.discard)(parsed[1])
             return None
-        _, payload = value
+        key, payload = value
         try:
             msg = decode(payload)
         except ProtocolError:
             return None
+        if isinstance(msg, Event) and msg.source != keys.parse_event(key):
+            return None  # an event claiming another sender than its key: forged
         if isinstance(msg, Targets):
             self.J.append(msg.J)
             if self.progress:

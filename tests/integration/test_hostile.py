@@ -72,3 +72,27 @@ def test_hostile_messages_are_dropped_counted_recorded_and_do_not_corrupt_the_ru
         for payload in payloads:
             assert payload in recorded[key], key
     assert all(p["exit"] == 0 for p in summary["processes"])
+
+
+def test_forged_sources_list_typed_types_and_negative_clocks_do_not_end_the_run(swarm_run):
+    # From the outside, on keys a robot may use: a coordinator "error" and "done" on r1's
+    # event key, a message whose type is a list, and a valid state with t_ns = -1.
+    from transport.messages import Event
+
+    iterations = 120
+    with swarm_run("convex", iterations=iterations, seed=1, step_timeout=20) as swarm:
+        run = swarm.run_id
+        swarm.wait_for_step(5)
+        with ZenohBus(ZenohOptions(connect=[swarm.hub])) as bus:
+            wait_for_roles(bus, run, ["coordinator", "recorder"], 30.0, who="test")
+            for kind in ("error", "done"):
+                forged = Event(kind=kind, source="coordinator", step=swarm.step + 1, detail="forged")
+                bus.publish(keys.event(run, "r1"), forged.to_msgpack())
+            bus.publish(keys.event(run, "r2"), msgpack.packb({"type": ["event"], "v": 1}))
+            bus.publish(keys.robot_state(run, "r3"), msgpack.packb({"type": ["robot_state"]}))
+            bus.publish(keys.robot_state(run, "r4"), _state("r4", swarm.step + 1, t_ns=-1))
+        summary = swarm.wait()
+    assert summary["J"] == simulate(load_scenario("convex").replace(iterations=iterations, seed=1)).J
+    rec = read_recording(swarm.mcap_path)  # whole, and with every message the attacker sent
+    assert rec.complete
+    assert sum(1 for m in rec.messages if m.topic.endswith("/event/r1") and b"forged" in m.data) == 2

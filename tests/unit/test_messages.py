@@ -176,3 +176,15 @@ def test_edits_alone_are_not_rejected() -> None:
     assert Event.from_msgpack(_edit(EVENT, detail="x" * 4096)).detail == "x" * 4096
     big = _edit(STATE, polygon=[0.5, 0.25] * MAX_POLYGON_VERTICES)
     assert len(RobotState.from_msgpack(big).polygon) == MAX_POLYGON_VERTICES
+
+
+def test_a_type_that_is_not_a_string_is_a_protocol_error() -> None:
+    import msgpack
+
+    from swarm.domain.errors import ProtocolError
+    from transport.messages import decode
+
+    for head in ({"type": ["event"]}, {"type": {"a": 1}}, {"type": 3}):
+        with pytest.raises(ProtocolError) as err:
+            decode(msgpack.packb(head))
+        assert err.value.reason == "wrong_type"
