@@ -133,7 +133,7 @@ def test_a_wall_smeared_by_range_noise_is_solid_only_where_it_is() -> None:
     assert m.copy().solid().tolist() == m.solid().tolist()
 
 
-def test_refinement_keeps_only_what_measured_better() -> None:
+def test_refinement_keeps_only_what_measured_better(monkeypatch: pytest.MonkeyPatch) -> None:
     # Once at its targets the team tries one robot's move per step; the configuration it
     # refines (the base) changes only to a try whose measured J was higher, one robot moved.
     sc = load_scenario("obstacles3").replace(algorithm="explore", iterations=160)
@@ -149,11 +149,8 @@ def test_refinement_keeps_only_what_measured_better() -> None:
             accepted.append((before[1], self._base_J))
         return out
 
-    Explorer._refine = spy  # type: ignore[method-assign]
-    try:
-        simulate(sc)
-    finally:
-        Explorer._refine = original  # type: ignore[method-assign]
+    monkeypatch.setattr(Explorer, "_refine", spy)
+    simulate(sc)
     assert accepted, "no try was ever kept"
     assert all(new > old for old, new in accepted), accepted
 
