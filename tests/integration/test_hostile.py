@@ -90,9 +90,12 @@ def test_forged_sources_list_typed_types_and_negative_clocks_do_not_end_the_run(
                 bus.publish(keys.event(run, "r1"), forged.to_msgpack())
             bus.publish(keys.event(run, "r2"), msgpack.packb({"type": ["event"], "v": 1}))
             bus.publish(keys.robot_state(run, "r3"), msgpack.packb({"type": ["robot_state"]}))
-            bus.publish(keys.robot_state(run, "r4"), _state("r4", swarm.step + 1, t_ns=-1))
+            # Step 0 is long past: the coordinator drops it as late, the recorder must still write it.
+            # (A well-formed state for the next step on r4's key would be r4's, in the clear: see --secure.)
+            bus.publish(keys.robot_state(run, "r4"), _state("r4", 0, t_ns=-1))
         summary = swarm.wait()
     assert summary["J"] == simulate(load_scenario("convex").replace(iterations=iterations, seed=1)).J
     rec = read_recording(swarm.mcap_path)  # whole, and with every message the attacker sent
     assert rec.complete
     assert sum(1 for m in rec.messages if m.topic.endswith("/event/r1") and b"forged" in m.data) == 2
+    assert any(m.topic.endswith("/robot/r4/state") and m.publish_time == m.log_time and b"\xff" in m.data for m in rec.messages)  # t_ns = -1, kept
