@@ -201,8 +201,8 @@ def generate(cert_dir: Path, robots: Sequence[str], *, hosts: Sequence[str] = ()
         _write(key_path(cert_dir, name), _key_pem(key), private=True)
         _write(cert_path(cert_dir, name), cert.public_bytes(serialization.Encoding.PEM), private=False)
         issued[name] = cert_path(cert_dir, name)
-    # Keys kept from an earlier run (the CA's among them) are made owner-only too.
-    for name in ("ca", *names):
+    # Keys kept from an earlier run (the CA's among them) are made owner-only too; _write did the new ones.
+    for name in ([] if created else ["ca"]) + list(kept):
         kp = key_path(cert_dir, name)
         try:
             if kp.exists() and kp.stat().st_mode & 0o077:

@@ -56,6 +56,7 @@ class Child:
     log_path: Path
     proc: subprocess.Popen[bytes] | None = None
     _log: IO[bytes] | None = None
+    joins_after: int | None = None  # a robot started to join: how many events had been seen then
 
     @property
     def pid(self) -> int:
@@ -145,7 +146,6 @@ class Launcher:
         self._reported: list[Child] = []
         self.last_step = -1  # newest step whose targets were seen (live)
         self.events: list[Event] = []  # every event seen (live)
-        self._joiners: dict[int, int] = {}  # id(child) of robots started to join -> len(events) then
         self.port = self.port or free_port()
         self.run_id = self.run_id or f"{keys_safe(self.scenario.name)}-{secrets.token_hex(3)}"
         self.inbox = Inbox()
@@ -279,7 +279,7 @@ class Launcher:
             "robot", robot_id, ["swarm", "robot", *self._common(), "--id", robot_id, "--wait-for", "coordinator,recorder", *extra], suffix=f".{n}" if n else ""
         )
         if join:
-            self._joiners[id(child)] = len(self.events)  # events seen before it started
+            child.joins_after = len(self.events)
         return child
 
     def _run_over(self) -> bool:
@@ -287,8 +287,7 @@ class Launcher:
 
     def _joined(self, c: Child) -> bool:
         """Whether a robot started to join was admitted (said "joined") after it started."""
-        since = self._joiners.get(id(c))
-        return since is None or any(ev.kind == "joined" and ev.source == c.id for ev in self.events[since:])
+        return c.joins_after is None or any(ev.kind == "joined" and ev.source == c.id for ev in self.events[c.joins_after :])
 
     def _handle(self, item: tuple[str, Any]) -> Event | None:
         kind, value = item
