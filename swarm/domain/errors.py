@@ -26,9 +26,11 @@ class ScenarioError(SwarmError):
     def __init__(self, source: str, problems: Sequence[str]) -> None:
         self.source = source
         self.problems = list(problems)
+        if len(self.problems) == 1:  # one problem, one line
+            super().__init__(f"{source}: {self.problems[0]}")
+            return
         lines = "\n".join(f"  {p}" for p in self.problems)
-        noun = "problem" if len(self.problems) == 1 else "problems"
-        super().__init__(f"{source}: {len(self.problems)} {noun}:\n{lines}")
+        super().__init__(f"{source}: {len(self.problems)} problems:\n{lines}")
 
 
 class ProtocolError(SwarmError):

@@ -76,7 +76,9 @@ def _assert_clean(argv: list[str], code: int, err: str) -> None:
     assert code in (0, 2), (argv, code, err)
     assert "Traceback" not in err, (argv, err)
     if code == 2:
-        assert err.startswith(f"swarm {argv[0]}: error: ") or f"swarm {argv[0]}: error:" in err or "error:" in err, (argv, err)
+        assert "error: " in err, (argv, err)
+        if err.startswith(f"swarm {argv[0]}: error: ") and " problems:\n" not in err:
+            assert len(err.strip().splitlines()) == 1, (argv, err)  # one problem: one line
 
 
 @pytest.fixture(scope="module")
