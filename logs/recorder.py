@@ -86,6 +86,7 @@ class Recorder:
         self.count = 0
         self.per_channel: dict[str, int] = {}
         self._stop = threading.Event()
+        self._signalled = False  # set by a signal handler: a plain flag, no lock to re-enter
         self._channels: dict[str, int] = {}
         self._schemas: dict[str, int] = {}
         self._file: IO[bytes] | None = None
@@ -136,7 +137,7 @@ class Recorder:
         writer is never interrupted inside a record, and the file is finished
         (summary, footer) at a safe point.
         """
-        old = _install_stop_signals(self._stop)
+        old = _install_stop_signals(self)
         try:
             return self._run()
         finally:
@@ -165,7 +166,7 @@ class Recorder:
             )
             last_flush = started = time.monotonic()
             heard = False  # anything of the run other than our own messages
-            while not self._stop.is_set():
+            while not (self._signalled or self._stop.is_set()):
                 item = self.inbox.get(0.2)
                 if item is not None and not item[1][0].endswith("/recorder"):
                     heard = True
@@ -224,13 +225,17 @@ class Recorder:
         return self.count
 
 
-def _install_stop_signals(stop: threading.Event) -> dict[int, Any]:
-    """SIGINT and SIGTERM set ``stop`` (only SIGKILL leaves a file without its summary)."""
+def _install_stop_signals(rec: Recorder) -> dict[int, Any]:
+    """SIGINT and SIGTERM ask ``rec`` to stop (only SIGKILL leaves a file without its summary).
+
+    The handler only sets a flag: signals arriving in a burst run it inside
+    itself, where anything taking a lock (``Event.set``) recurses until it dies.
+    """
     if threading.current_thread() is not threading.main_thread():
         return {}
 
     def on_signal(signum: int, frame: object) -> None:
-        stop.set()
+        rec._signalled = True
 
     return {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
 

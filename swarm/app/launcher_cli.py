@@ -8,6 +8,7 @@ process can be pointed at another host the same way.
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 import time
 from pathlib import Path
@@ -191,12 +192,27 @@ def record_main(args: argparse.Namespace) -> int:
             command=sys.argv,
             extra={"scenario_ref": args.scenario, "algorithm": sc.optimizer.algorithm, "iterations": str(sc.optimizer.iterations), "run_id": args.run_id},
         )
+    quiet = False  # once the recorder runs (or the first signal was acted on), signals here are ignored
+
+    def on_signal(signum: int, frame: object) -> None:
+        # Before the recorder runs, the first signal stops us as Ctrl-C does. Once it has
+        # run, its file is sealed and a late or repeated signal must not kill the close.
+        nonlocal quiet
+        if not quiet:
+            quiet = True
+            raise KeyboardInterrupt
+
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, on_signal)
     with ZenohBus(transport_options(args)) as bus:
         say_if_unlinked(bus, args.connect, "recorder")
         rec = Recorder(
             bus, args.out, run=check_run_id(args.run_id), metadata=metadata, until_done=args.until_done, say=lambda line: print(line, file=sys.stderr, flush=True)
         )
-        n = rec.run()
+        quiet = True
+        n = rec.run()  # installs its own handlers meanwhile (they stop it at a safe point)
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, signal.SIG_IGN)  # kept through interpreter shutdown, unlike a Python handler
     print(f"recorder: {n} messages on {len(rec.per_channel)} channels written to {args.out}")
     return 0
 

@@ -1,8 +1,9 @@
 """Ctrl-C and SIGTERM stop `swarm record` at a safe point: the file it leaves is always whole.
 
 A flood of messages keeps the writer busy inside records when the signals
-arrive (twice in quick succession, like an impatient Ctrl-C); the file must
-then read as complete with every CRC right, at every one of several moments.
+arrive (twice in quick succession, like an impatient Ctrl-C, or on and on
+until the process is gone); the file must then read as complete with every CRC
+right, at every one of several moments, and the exit must be a clean one.
 """
 
 from __future__ import annotations
@@ -30,8 +31,11 @@ def _free_port() -> int:
         return int(s.getsockname()[1])
 
 
-@pytest.mark.parametrize("sig,delay", [(signal.SIGINT, 0.0), (signal.SIGINT, 0.4), (signal.SIGTERM, 0.2), (signal.SIGINT, 1.0)])
-def test_an_interrupted_recorder_leaves_a_whole_file(sig, delay, tmp_path):
+@pytest.mark.parametrize(
+    "sig,delay,keep_on",
+    [(signal.SIGINT, 0.0, False), (signal.SIGINT, 0.4, False), (signal.SIGTERM, 0.2, False), (signal.SIGINT, 1.0, False), (signal.SIGTERM, 0.2, True)],
+)
+def test_an_interrupted_recorder_leaves_a_whole_file(sig, delay, keep_on, tmp_path):
     port = _free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
     out = tmp_path / "flood.mcap"
@@ -58,14 +62,20 @@ def test_an_interrupted_recorder_leaves_a_whole_file(sig, delay, tmp_path):
             proc.send_signal(sig)
             time.sleep(0.01)
             proc.send_signal(sig)  # a second, impatient one
-            _, err = proc.communicate(timeout=30)
+            # keep_on: a supervisor that signals until the process is gone, so some
+            # land while the sealed file's session closes
+            deadline = time.monotonic() + 30
+            while keep_on and proc.poll() is None and time.monotonic() < deadline:
+                proc.send_signal(sig)
+                time.sleep(0.005)
+            _out, err = proc.communicate(timeout=30)
             stop.set()
             t.join(5)
         finally:
             if proc.poll() is None:
                 proc.kill()
                 proc.wait(10)
-    assert proc.returncode in (0, 130), err
+    assert proc.returncode in (0, 130), (err, _out)
     assert "Traceback" not in err, err
     rec = read_recording(out)  # raises on any damaged record or CRC
     assert rec.complete, err
