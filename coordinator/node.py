@@ -3,7 +3,10 @@
 Lockstep keyed by step number. States are validated on decode and filed under
 their step; a state for a step already decided is late, a second state for
 the same (robot, step) is a duplicate, a state from a robot outside the team
-is unknown: all are dropped and counted, never mixed into a step.
+is unknown, a state more than ``STEPS_AHEAD`` steps beyond the step being
+gathered is too far ahead: all are dropped and counted, never mixed into a
+step. So at most ``STEPS_AHEAD + 1`` steps of states are held, one state per
+robot each, whatever a sender publishes.
 """
 
 from __future__ import annotations
@@ -23,7 +26,11 @@ from transport.inbox import Drops, Inbox
 from transport.messages import Event, RobotState
 from transport.presence import wait_for_departure, wait_for_roles
 
-__all__ = ["CoordinatorNode", "StepTimeout"]
+__all__ = ["CoordinatorNode", "StepTimeout", "STEPS_AHEAD"]
+
+# A genuine robot is at most one step ahead of the step being gathered (after a resume, when
+# targets that reached the robots but not the recorder are decided again); a few more is slack.
+STEPS_AHEAD = 4
 
 
 class StepTimeout(SwarmError):
@@ -129,6 +136,9 @@ class CoordinatorNode:
                 self._resent.add(st.robot_id)
                 self.bus.publish(keys.targets(self.run_id), self._last_targets)
                 self.stats.drops["resent_targets"] += 1
+            return
+        if st.step > self._decided + 1 + STEPS_AHEAD:
+            self.stats.drops["too_far_ahead"] += 1  # buffering it would let a sender grow us without bound
             return
         if st.robot_id in self._states[st.step]:
             self.stats.drops["duplicate"] += 1

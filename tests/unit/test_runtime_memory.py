@@ -84,6 +84,25 @@ def test_coordinator_drops_late_duplicate_unknown_and_malformed_states():
     assert set(node._states[1]) == {"r1"}
 
 
+def test_coordinator_holds_states_only_a_few_steps_ahead_and_counts_the_rest():
+    from coordinator.node import STEPS_AHEAD
+
+    sc = load_scenario("convex").replace(iterations=3)
+    node = CoordinatorNode(CoordinatorCore(sc.mission()), MemoryBus().peer(), run="t", step_timeout=5)
+    node._decided = 0  # gathering step 1
+    state = lambda rid, step: RobotState(rid, step, (1.0, 1.0), np.array([[0, 0], [2, 0], [2, 2.0]]), 0).to_msgpack()
+    edge = 1 + STEPS_AHEAD
+    for step in (1, 2, edge):  # the step being gathered, a genuine robot's one ahead, the last held
+        node._file("state", keys.robot_state("t", "r1"), state("r1", step))
+    for step in range(edge + 1, edge + 500):  # a flood of well-formed far-future states
+        node._file("state", keys.robot_state("t", "r1"), state("r1", step))
+    assert dict(node.stats.drops) == {"too_far_ahead": 499}
+    assert sorted(node._states) == [1, 2, edge]
+    node._decided = 1  # the window moves with the steps decided
+    node._file("state", keys.robot_state("t", "r1"), state("r1", edge + 1))
+    assert edge + 1 in node._states and node.stats.drops["too_far_ahead"] == 499
+
+
 def test_agent_drops_old_and_malformed_targets_and_resyncs_on_newer_ones():
     sc = load_scenario("convex").replace(iterations=2)
     hub = MemoryBus()
