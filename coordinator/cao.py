@@ -87,12 +87,18 @@ class CAO:
         self.settings = mission.optimizer
         self.ids = tuple(r.id for r in mission.robots)
         self.phi = Regressor(mission)
-        self.xs: list[np.ndarray] = []  # stacked (2M,) positions, one per observed step
+        # The window of eq. (6): stacked (2M,) positions and J, one per observed step, the newest
+        # last. Only the last L + T_h are ever read (and at least 2, to know a fit is possible),
+        # so older ones are dropped: memory stays flat over a run of any length.
+        self.xs: list[np.ndarray] = []
         self.Js: list[float] = []
+        self.keep = max(2, self.settings.L + self.settings.T_h)
 
     def observe(self, step: int, positions: np.ndarray, J: float) -> None:
         self.xs.append(np.asarray(positions, dtype=float).reshape(-1).copy())
         self.Js.append(float(J))
+        if len(self.Js) > self.keep:
+            del self.xs[: -self.keep], self.Js[: -self.keep]
 
     def alpha(self, step: int) -> float:
         """Eq. (7): alpha_k = c / (k + 1)^eta, metres."""

@@ -302,3 +302,31 @@ def test_cao_beats_spsa_on_obstacles5() -> None:
     print(f"obstacles5, 300 iterations, seeds 1..5: median final J  CAO {cao:.4f}  SPSA {spsa:.4f}")
     assert cao > spsa, final
     assert all(math.isfinite(j) and 0.0 < j <= 1.0 for js in final.values() for j in js)
+
+
+# --- bounded history ------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("algorithm", ["cao", "hybrid"])
+def test_cao_keeps_only_its_window_and_decides_exactly_as_with_the_whole_history(algorithm: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    sc = _scenario("convex", noise="noisy", algorithm=algorithm, iterations=90, seed=2)
+    w = sc.optimizer.L + sc.optimizer.T_h
+    made: list[CAO] = []
+    init = CAO.__init__
+
+    def spy(self: CAO, mission: object) -> None:
+        init(self, mission)  # type: ignore[arg-type]
+        made.append(self)
+
+    monkeypatch.setattr(CAO, "__init__", spy)
+    bounded = simulate(sc)
+    assert made and all(len(c.xs) == len(c.Js) == w for c in made)  # 90 steps seen, the window kept
+
+    def unbounded(self: CAO, mission: object) -> None:
+        spy(self, mission)
+        self.keep = 10**9  # every measurement kept, as before the bound
+
+    monkeypatch.setattr(CAO, "__init__", unbounded)
+    whole = simulate(sc)
+    assert len(made[-1].Js) == 90
+    assert whole.J == bounded.J and whole.positions == bounded.positions  # bit for bit
