@@ -18,7 +18,7 @@ from typing import Any
 import msgpack
 import numpy as np
 
-from logs.reader import Recorded, Recording
+from logs.reader import Recorded, Recording, RecordingStream
 from swarm.domain.errors import LogError, ProtocolError, ScenarioError
 from swarm.domain.scenario import Scenario, parse_scenario
 from transport import keys
@@ -28,7 +28,7 @@ from transport.messages import Event, RobotState, Targets, decode
 __all__ = ["RunLog", "drops_in_words", "parse_run", "publish", "scenario_of", "summarize"]
 
 
-def scenario_of(rec: Recording) -> Scenario:
+def scenario_of(rec: Recording | RecordingStream) -> Scenario:
     """The scenario stored in the recording's metadata, with the run's overrides applied."""
     meta = rec.metadata
     if "scenario" not in meta or "toml" not in meta["scenario"]:
@@ -60,9 +60,9 @@ class RunLog:
         return sorted(self.targets)
 
 
-def parse_run(rec: Recording) -> RunLog:
+def parse_run(rec: Recording | RecordingStream) -> RunLog:
     log = RunLog()
-    for m in rec.messages:
+    for m in rec:
         if m.kind in ("liveliness", "raw"):
             continue
         try:
@@ -86,12 +86,19 @@ def parse_run(rec: Recording) -> RunLog:
     return log
 
 
-def summarize(rec: Recording) -> dict[str, Any]:
-    """What a person wants to know about a recording, as a dict (printed by ``swarm replay``)."""
-    log = parse_run(rec)
-    out: dict[str, Any] = {"file": str(rec.path), "complete": rec.complete, "messages": len(rec.messages)}
+def summarize(rec: Recording | RecordingStream) -> dict[str, Any]:
+    """What a person wants to know about a recording, as a dict (printed by ``swarm replay``).
+
+    One pass over the messages, keeping per step only what the summary needs
+    (the first J, each robot's first pose): a stream from
+    :func:`logs.reader.stream_recording` never holds the recording in memory.
+    """
+    t = _Tally()
+    for m in rec:
+        t.add(m)
+    out: dict[str, Any] = {"file": str(rec.path), "complete": rec.complete, "messages": t.messages}
     if not rec.complete:
-        out["recovered"] = f"recording cut short: recovered {len(rec.messages)} messages ({rec.bytes_read} bytes) up to the last whole record"
+        out["recovered"] = f"recording cut short: recovered {t.messages} messages ({rec.bytes_read} bytes) up to the last whole record"
     try:
         sc = scenario_of(rec)
         out["scenario"] = sc.name
@@ -100,53 +107,92 @@ def summarize(rec: Recording) -> dict[str, Any]:
         out["team"] = [{"id": r.id, "range": r.range} for r in sc.robots]
     except LogError as exc:
         out["scenario"] = f"unknown ({exc})"
-    steps = log.steps
+    steps = sorted(t.J)
     out["steps"] = len(steps)
     if steps:
-        J = [log.targets[k].J for k in steps]
+        J = [t.J[k] for k in steps]
         best = int(np.argmax(J))
         out["J"] = {"first": J[0], "best": J[best], "best_step": steps[best], "last": J[-1]}
     dist: dict[str, float] = {}
     last: dict[str, tuple[float, float]] = {}
-    for k in sorted(log.states):
-        for rid, st in log.states[k].items():
+    for k in sorted(t.poses):
+        for rid, pose in t.poses[k].items():
             if rid in last:
-                dist[rid] = dist.get(rid, 0.0) + float(np.hypot(st.pose[0] - last[rid][0], st.pose[1] - last[rid][1]))
+                dist[rid] = dist.get(rid, 0.0) + float(np.hypot(pose[0] - last[rid][0], pose[1] - last[rid][1]))
             else:
                 dist.setdefault(rid, 0.0)
-            last[rid] = st.pose
+            last[rid] = pose
     out["distance_m"] = {rid: round(d, 3) for rid, d in sorted(dist.items())}
-    out["channels"] = dict(sorted(rec.topics().items()))
-    out.update(_file_facts(rec))
-    out["dropped"] = {"malformed": dict(log.malformed), "duplicates": log.duplicates}
-    for ev in log.events:
-        if ev.kind == "done" and ev.source == "coordinator" and ev.detail:
-            try:
-                out["dropped"]["coordinator"] = json.loads(ev.detail).get("dropped", {})
-            except (ValueError, AttributeError):
-                out["dropped"]["coordinator"] = ev.detail
-    out["lost"] = [{"robot": ev.robot_id, "step": ev.step} for ev in log.events if ev.kind == "lost" and ev.source == "coordinator"]
-    out["faults"] = [
-        {"event": ev.kind, "robot": ev.robot_id, "step": ev.step} for ev in log.events if ev.kind in ("lost", "stale", "joined") and ev.source == "coordinator"
-    ]
+    out["channels"] = dict(sorted((topic, c["count"]) for topic, c in t.per_topic.items()))
+    out.update(_file_facts(rec, t))
+    out["dropped"] = {"malformed": dict(t.malformed), "duplicates": t.duplicates}
+    if t.done_detail:
+        try:
+            out["dropped"]["coordinator"] = json.loads(t.done_detail).get("dropped", {})
+        except (ValueError, AttributeError):
+            out["dropped"]["coordinator"] = t.done_detail
+    out["lost"] = [{"robot": ev.robot_id, "step": ev.step} for ev in t.faults if ev.kind == "lost"]
+    out["faults"] = [{"event": ev.kind, "robot": ev.robot_id, "step": ev.step} for ev in t.faults]
     return out
 
 
-def _file_facts(rec: Recording) -> dict[str, Any]:
-    """Size, time span, per-channel counts and rates, and chunking, as ``mcap info`` shows them."""
-    facts: dict[str, Any] = {"size_bytes": rec.path.stat().st_size if rec.path.exists() else rec.bytes_read}
-    if rec.messages:
-        t0, t1 = rec.messages[0].log_time, rec.messages[-1].log_time
-        facts["start_ns"], facts["end_ns"] = t0, t1
-        facts["duration_s"] = round((t1 - t0) / 1e9, 6)
-    per: dict[str, dict[str, Any]] = {}
-    for m in rec.messages:
-        c = per.setdefault(m.topic, {"count": 0, "type": m.kind, "first": m.log_time, "last": m.log_time})
+class _Tally:
+    """What :func:`summarize` keeps of the messages, added one at a time (as :func:`parse_run` counts them)."""
+
+    def __init__(self) -> None:
+        self.messages = 0
+        self.first_ns = self.last_ns = 0
+        self.per_topic: dict[str, dict[str, Any]] = {}  # topic -> count, type, first and last log time
+        self.J: dict[int, float] = {}  # step -> J of the first targets recorded for it
+        self.poses: dict[int, dict[str, tuple[float, float]]] = {}  # step -> robot -> first pose recorded
+        self.malformed: Counter[str] = Counter()
+        self.duplicates = 0
+        self.done_detail = ""  # of the coordinator's last "done" event
+        self.faults: list[Event] = []  # the coordinator's lost, stale and joined events, in order
+
+    def add(self, m: Recorded) -> None:
+        if not self.messages:
+            self.first_ns = m.log_time
+        self.messages += 1
+        self.last_ns = m.log_time
+        c = self.per_topic.setdefault(m.topic, {"count": 0, "type": m.kind, "first": m.log_time, "last": m.log_time})
         c["count"] += 1
         c["last"] = m.log_time
+        if m.kind in ("liveliness", "raw"):
+            return
+        try:
+            msg = decode(m.data)
+        except ProtocolError as exc:
+            self.malformed[exc.reason] += 1
+            return
+        if isinstance(msg, RobotState):
+            step = self.poses.setdefault(msg.step, {})
+            if msg.robot_id in step:
+                self.duplicates += 1
+            else:
+                step[msg.robot_id] = msg.pose
+        elif isinstance(msg, Targets):
+            if msg.step in self.J:
+                self.duplicates += 1
+            else:
+                self.J[msg.step] = msg.J
+        elif isinstance(msg, Event) and msg.source == "coordinator":
+            if msg.kind == "done" and msg.detail:
+                self.done_detail = msg.detail
+            elif msg.kind in ("lost", "stale", "joined"):
+                self.faults.append(msg)
+
+
+def _file_facts(rec: Recording | RecordingStream, t: _Tally) -> dict[str, Any]:
+    """Size, time span, per-channel counts and rates, and chunking, as ``mcap info`` shows them."""
+    facts: dict[str, Any] = {"size_bytes": rec.path.stat().st_size if rec.path.exists() else rec.bytes_read}
+    if t.messages:
+        facts["start_ns"], facts["end_ns"] = t.first_ns, t.last_ns
+        facts["duration_s"] = round((t.last_ns - t.first_ns) / 1e9, 6)
     span = max(1e-9, facts.get("duration_s", 0.0))
     facts["channel_info"] = {
-        t: {"count": c["count"], "type": c["type"], "rate_hz": round(c["count"] / span, 3) if c["count"] > 1 else 0.0} for t, c in sorted(per.items())
+        topic: {"count": c["count"], "type": c["type"], "rate_hz": round(c["count"] / span, 3) if c["count"] > 1 else 0.0}
+        for topic, c in sorted(t.per_topic.items())
     }
     if rec.complete:
         from mcap.reader import make_reader

@@ -448,11 +448,13 @@ def summary_from_recording(path: Path, scenario: Scenario) -> dict[str, Any]:
 
     ``positions`` are the poses the robots reported (equal to the true ones
     without pose noise); ``J_true`` is the noiseless J at those positions.
+    The recording is read as a stream: memory holds a chunk of the file and,
+    per step, what the summary keeps (J and the poses), never the messages.
     """
-    from logs.reader import read_recording
+    from logs.reader import stream_recording
     from swarm.app.sim import run_summary, true_coverage
 
-    rec = read_recording(path)
+    rec = stream_recording(path)
     ids = [r.id for r in scenario.robots]
     poses: dict[int, dict[str, tuple[float, float]]] = {}
     J: dict[int, float] = {}
@@ -460,7 +462,7 @@ def summary_from_recording(path: Path, scenario: Scenario) -> dict[str, Any]:
     dropped: dict[str, int] = {}
     faults: list[dict[str, Any]] = []
     malformed: dict[str, int] = {}
-    for m in rec.messages:
+    for m in rec:
         counts[m.kind] = counts.get(m.kind, 0) + 1
         if m.kind in ("liveliness", "raw"):
             continue

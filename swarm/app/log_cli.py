@@ -31,8 +31,19 @@ def replay_main(
     transport: Any = None,
 ) -> int:
     from logs import replay
-    from logs.reader import CorruptRecording, read_recording
+    from logs.reader import CorruptRecording, read_recording, stream_recording
 
+    if not (check or publish or export_foxglove is not None):
+        # Only the summary: one pass over a stream, so a long run's messages are never all in memory.
+        stream = stream_recording(log)
+        summary = replay.summarize(stream)
+        if not stream.complete:
+            print(f"{log}: recording cut short; recovered {summary['messages']} messages ({stream.bytes_read} bytes) up to the last whole record", file=sys.stderr)
+        if as_json:
+            print(json.dumps(summary, indent=1))
+        else:
+            _print_summary(summary)
+        return 0
     try:
         rec = read_recording(log)
     except CorruptRecording as exc:
@@ -78,12 +89,6 @@ def replay_main(
             for role in roles:  # let what is still queued reach them before the session closes
                 wait_for_departure(bus, target_run, role, 10.0)
         print(f"published {n} messages in {time.perf_counter() - t0:.2f} s, and {alive['up']} liveliness tokens ({alive['down']} withdrawn as recorded)")
-        return 0
-    summary = replay.summarize(rec)
-    if as_json:
-        print(json.dumps(summary, indent=1))
-    else:
-        _print_summary(summary)
     return 0
 
 

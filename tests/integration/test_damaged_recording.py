@@ -14,7 +14,7 @@ import pytest
 from mcap.records import Chunk, DataEnd, MessageIndex
 from mcap.stream_reader import StreamReader
 
-from logs.reader import CorruptRecording, read_recording
+from logs.reader import CorruptRecording, read_recording, stream_recording
 from swarm.domain.errors import LogError
 
 pytestmark = pytest.mark.integration
@@ -102,6 +102,10 @@ def test_damage_is_named_with_its_offset_and_check_fails(case, recording, tmp_pa
     assert words in str(err.value)
     if where != "footer":
         assert err.value.offset == layout[where], str(err.value)
+    with pytest.raises(CorruptRecording) as streamed:  # the summary's one-pass reader checks the same
+        for _ in stream_recording(bad):
+            pass
+    assert str(streamed.value) == str(err.value)
 
     res = cli.run("replay", str(bad), "--check")
     assert res.returncode == 1, res.stdout + res.stderr
@@ -137,6 +141,8 @@ def test_truncations_are_cut_short_never_corrupt_and_never_verified_as_whole(rec
         except LogError:
             continue  # nothing whole yet
         assert not rec.complete, n
+        stream = stream_recording(cut)
+        assert sum(1 for _ in stream) == len(rec.messages) and not stream.complete and stream.bytes_read == rec.bytes_read, n
 
 
 def test_an_undamaged_recording_still_verifies(recording, cli):

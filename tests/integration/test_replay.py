@@ -234,6 +234,10 @@ def test_replay_summary_reads_like_mcap_info(cli, convex150):
     rows = [r.split() for r in text.splitlines() if r.strip().endswith("/robot/r1/state")]
     assert len(rows) == 1 and rows[0][0] == "150" and float(rows[0][1]) > 0 and rows[0][2] == "robot_state", rows
     js = json.loads(cli.run("replay", str(out / "run.mcap"), "--json").stdout)
+    from logs.reader import stream_recording
+    from logs.replay import summarize
+
+    assert js == summarize(read_recording(out / "run.mcap")) == summarize(stream_recording(out / "run.mcap"))  # one pass, same facts
     assert js["channel_info"][next(t for t in js["channels"] if t.endswith("/robot/r1/state"))]["count"] == 150
     assert js["compression"] == ["zstd"] and js["duration_s"] > 0
 
