@@ -99,3 +99,26 @@ def test_forged_sources_list_typed_types_and_negative_clocks_do_not_end_the_run(
     assert rec.complete
     assert sum(1 for m in rec.messages if m.topic.endswith("/event/r1") and b"forged" in m.data) == 2
     assert any(m.topic.endswith("/robot/r4/state") and m.publish_time == m.log_time and b"\xff" in m.data for m in rec.messages)  # t_ns = -1, kept
+
+
+def test_a_flood_of_far_future_states_is_dropped_counted_and_not_buffered(swarm_run):
+    # Well-formed states on r1's own key, each at the vertex limit (about 360 KB), for steps
+    # beyond the run's end: the coordinator used to buffer every one of them for good.
+    from coordinator.node import STEPS_AHEAD
+    from transport.messages import MAX_POLYGON_VERTICES
+
+    iterations, flood = 120, 150
+    ring = np.linspace(0.0, 2 * np.pi, MAX_POLYGON_VERTICES, endpoint=False)
+    polygon = np.stack([5.0 + 4.0 * np.cos(ring), 5.0 + 4.0 * np.sin(ring)], axis=1).reshape(-1).tolist()
+    with swarm_run("convex", iterations=iterations, seed=1, step_timeout=20) as swarm:
+        run = swarm.run_id
+        swarm.wait_for_step(5)
+        with ZenohBus(ZenohOptions(connect=[swarm.hub])) as bus:
+            wait_for_roles(bus, run, ["coordinator", "recorder"], 30.0, who="test")
+            for i in range(flood):
+                bus.publish(keys.robot_state(run, "r1"), _state("r1", iterations + STEPS_AHEAD + i, polygon=polygon))
+        summary = swarm.wait()
+    assert summary["J"] == simulate(load_scenario("convex").replace(iterations=iterations, seed=1)).J
+    assert summary["dropped"].get("too_far_ahead") == flood
+    assert summary["messages"]["robot_state"] == 4 * iterations + flood  # every one recorded, nothing genuine lost
+    assert all(p["exit"] == 0 for p in summary["processes"])
