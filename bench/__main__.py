@@ -1,4 +1,4 @@
-"""``python -m bench runtime`` or ``python -m bench quality [--quick] [--environments ...]``: measure, then write <name>.json and .md.
+"""``python -m bench runtime``, ``python -m bench quality [--quick] [--environments ...]`` or ``python -m bench memory``: measure, then write <name>.json and .md.
 
 Results go to bench/results/local (not tracked) unless ``--out`` says otherwise;
 ``--out bench/results`` refreshes the committed ones.
@@ -43,8 +43,27 @@ def _main(argv: list[str] | None) -> int:
     q.add_argument("--seeds", metavar="N,N", help="run seeds (default 1,2)")
     q.add_argument("--workers", type=int, default=2, help="worker processes (default 2; 1 runs everything in this process)")
     q.add_argument("--out", default=None, help=f"output directory (default {LOCAL}, or {LOCAL}/quick; --out bench/results refreshes the committed results)")
+    m = sub.add_parser("memory", help="peak RSS of the coordinator under a far-future state flood and over a 20,000-step run, and of summary building")
+    m.add_argument("--iterations", type=int, default=20_000, help="steps of the long run (default 20000)")
+    m.add_argument("--mark", type=int, default=2_000, help="the step at which the long run's first peak is read (default 2000)")
+    m.add_argument("--flood", type=int, default=600, help="far-future states in the flood (default 600, about 215 MB)")
+    m.add_argument("--flood-iterations", type=int, default=1500, help="steps of the flooded run (default 1500)")
+    m.add_argument("--out", default=LOCAL, help=f"output directory (default {LOCAL}; --out bench/results refreshes the committed results)")
     args = parser.parse_args(argv)
-    if args.which == "runtime":
+    if args.which == "memory":
+        from bench.memory import run as memory
+
+        if not 0 < args.mark < args.iterations:
+            parser.error(f"--mark must be between 0 and --iterations ({args.iterations}), got {args.mark}")
+        memory(
+            iterations=args.iterations,
+            mark=args.mark,
+            flood_states=args.flood,
+            flood_iterations=args.flood_iterations,
+            out=args.out,
+            command=" ".join(["python -m bench", *(sys.argv[1:] if argv is None else argv)]),
+        )
+    elif args.which == "runtime":
         from bench.runtime import run
 
         run(

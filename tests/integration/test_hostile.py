@@ -107,7 +107,7 @@ def test_a_flood_of_far_future_states_is_dropped_counted_and_not_buffered(swarm_
     from coordinator.node import STEPS_AHEAD
     from transport.messages import MAX_POLYGON_VERTICES
 
-    iterations, flood = 120, 150
+    iterations, flood = 200, 150  # the run outlasts the flood by far: every state reaches the coordinator before its end
     ring = np.linspace(0.0, 2 * np.pi, MAX_POLYGON_VERTICES, endpoint=False)
     polygon = np.stack([5.0 + 4.0 * np.cos(ring), 5.0 + 4.0 * np.sin(ring)], axis=1).reshape(-1).tolist()
     with swarm_run("convex", iterations=iterations, seed=1, step_timeout=20) as swarm:
