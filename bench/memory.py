@@ -46,7 +46,7 @@ from transport.messages import MAX_POLYGON_VERTICES, RobotState
 from transport.presence import wait_for_roles
 from transport.zenoh_bus import ZenohBus, ZenohOptions
 
-__all__ = ["run", "flood", "long_run", "summary_peaks"]
+__all__ = ["run", "flood", "long_run", "summary_peaks", "write_report"]
 
 SCENARIO = "convex"
 ALGORITHM = "cao"
@@ -244,7 +244,9 @@ def _report(result: dict[str, Any]) -> str:
         f"| undisturbed | {f['undisturbed_coordinator_peak_mib']} MiB | {f['undisturbed_identical_J']} | {f['undisturbed_dropped'] or 'none'} |",
         f"| flooded | {f['flooded_coordinator_peak_mib']} MiB | {f['flooded_identical_J']} | {f['flooded_dropped']} |",
         "",
-        f"Flooded / undisturbed peak: **{f['ratio']}** (before the window the coordinator kept every such state: 60 -> 450 MB for 215 MB).",
+        f"Flooded / undisturbed peak: **{f['ratio']}** (before the window the coordinator kept every such state: 60 -> 450 MB for 215 MB). "
+        "None is kept now; what remains of the peak is transient: payloads queued in the coordinator's inbox while it decodes "
+        "them more slowly than they arrive (it varies with the machine's load from run to run).",
         "",
         f"## A {lr['iterations']:,}-step run",
         "",
@@ -267,12 +269,17 @@ def _report(result: dict[str, Any]) -> str:
         f"| streamed, whole file | {whole['steps']:,} | {whole['messages']:,} | {whole['peak_mib']} MiB | {whole['wall_s']} s |",
         f"| every message held (read_recording, as before) | | {held['messages']:,} | {held['peak_mib']} MiB | {held['wall_s']} s |",
         "",
-        f"Whole / first tenth, streamed: **{s['streamed_ratio']}**. Above the imports: {s['streamed_growth_mib']} MiB streamed, "
+        f"Whole / first tenth, streamed: **{s['streamed_ratio']}**. Above the peak the imports alone reach: {s['streamed_growth_mib']} MiB streamed, "
         f"{s['held_growth_mib']} MiB holding every message. What still grows with the run is the summary itself "
         "(J and the poses of every step, which summary.json lists), not the messages.",
         "",
     ]
     return "\n".join(lines)
+
+
+def write_report(out: Path) -> None:
+    """Rewrite ``out/memory.md`` from ``out/memory.json`` (no measuring)."""
+    (out / "memory.md").write_text(_report(json.loads((out / "memory.json").read_text())))
 
 
 def run(*, iterations: int = 20_000, mark: int = 2_000, flood_states: int = 600, flood_iterations: int = 1500, out: str, command: str) -> dict[str, Any]:
