@@ -25,7 +25,7 @@ from transport import keys
 from transport.bus import Bus, key_matches
 from transport.messages import Event, RobotState, Targets, decode
 
-__all__ = ["RunLog", "drops_in_words", "parse_run", "publish", "scenario_of", "summarize"]
+__all__ = ["RecordedProgress", "RunLog", "drops_in_words", "parse_run", "progress_of", "publish", "scenario_of", "summarize"]
 
 
 def scenario_of(rec: Recording | RecordingStream) -> Scenario:
@@ -50,7 +50,8 @@ class RunLog:
     """The decoded content of a run's recording, per step."""
 
     states: dict[int, dict[str, RobotState]] = field(default_factory=dict)
-    targets: dict[int, Targets] = field(default_factory=dict)
+    targets: dict[int, Targets] = field(default_factory=dict)  # the first recorded for each step
+    repeated_targets: dict[int, list[Targets]] = field(default_factory=dict)  # later ones for a step (a resend, a resume, a spoof)
     events: list[Event] = field(default_factory=list)
     malformed: Counter[str] = field(default_factory=Counter)
     duplicates: int = 0
@@ -79,11 +80,46 @@ def parse_run(rec: Recording | RecordingStream) -> RunLog:
         elif isinstance(msg, Targets):
             if msg.step in log.targets:
                 log.duplicates += 1
+                log.repeated_targets.setdefault(msg.step, []).append(msg)
             else:
                 log.targets[msg.step] = msg
         elif isinstance(msg, Event):
             log.events.append(msg)
     return log
+
+
+@dataclass(frozen=True)
+class RecordedProgress:
+    """How far a (possibly live) recording has got: what a coordinator resuming from it needs first."""
+
+    next_step: int  # the first step with no targets recorded (steps 0 .. next_step - 1 all have some)
+    final: bool  # the targets of step next_step - 1 were the run's last
+    withdrawn: Counter[str]  # liveliness tokens recorded as gone, per key
+
+
+def progress_of(rec: Recording | RecordingStream) -> RecordedProgress:
+    """One pass over a recording: its first step without targets, and the tokens seen withdrawn.
+
+    Steps count from 0 without a gap, the first targets recorded for a step
+    being the ones that count, as in :func:`parse_run`; a stray targets message
+    for a far step does not move ``next_step``.
+    """
+    final: dict[int, bool] = {}
+    withdrawn: Counter[str] = Counter()
+    for m in rec:
+        if m.kind == "liveliness":
+            if _liveliness_alive(m.data) is False:
+                withdrawn[m.topic] += 1
+        elif m.kind == "targets":
+            try:
+                t = Targets.from_msgpack(m.data)
+            except ProtocolError:
+                continue
+            final.setdefault(t.step, t.final)
+    k = 0
+    while k in final:
+        k += 1
+    return RecordedProgress(next_step=k, final=k > 0 and final[k - 1], withdrawn=withdrawn)
 
 
 def summarize(rec: Recording | RecordingStream) -> dict[str, Any]:
@@ -296,9 +332,8 @@ def _replay_liveliness(bus: Bus, key: str, data: bytes, tokens: dict[str, Any], 
     parsed = keys.parse_alive(key)
     if parsed is None or parsed[0] == "recorder":
         return
-    try:
-        alive = bool(msgpack.unpackb(data).get("alive"))
-    except (ValueError, TypeError, AttributeError, msgpack.UnpackException):
+    alive = _liveliness_alive(data)
+    if alive is None:
         return  # a damaged liveliness record: nothing to put back
     if alive and key not in tokens:
         tokens[key] = bus.declare_token(key)
@@ -306,3 +341,11 @@ def _replay_liveliness(bus: Bus, key: str, data: bytes, tokens: dict[str, Any], 
     elif not alive and key in tokens:
         tokens.pop(key).close()
         counts["down"] += 1
+
+
+def _liveliness_alive(data: bytes) -> bool | None:
+    """Whether a recorded liveliness change is a token appearing; None if the record is damaged."""
+    try:
+        return bool(msgpack.unpackb(data).get("alive"))
+    except (ValueError, TypeError, AttributeError, msgpack.UnpackException):
+        return None

@@ -7,6 +7,11 @@ with ``[sys.executable, "-m", ...]`` (spawn, never fork after Zenoh is open),
 each in its own session so a terminal Ctrl-C reaches only the launcher, which
 then stops them all: SIGINT, a bounded wait, SIGTERM, then SIGKILL with a
 warning. No child outlives the launcher, on any path.
+
+A coordinator that dies before the run is over (killed, or exiting non-zero
+without reporting an error) is resumed from the run's recording, as
+``swarm coordinator --resume`` does by hand, at most ``max_resumes`` times;
+``summary.json`` lists each death under ``resumed``.
 """
 
 from __future__ import annotations
@@ -22,11 +27,11 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import IO, Any
+from typing import IO, TYPE_CHECKING, Any
 
 import numpy as np
 
-from swarm.domain.errors import SwarmError
+from swarm.domain.errors import LogError, SwarmError
 from swarm.domain.scenario import Scenario
 from transport import keys
 from transport.inbox import Inbox
@@ -34,7 +39,12 @@ from transport.messages import Event, ProtocolError, RobotState, Targets, decode
 from transport.security import SecureConfig
 from transport.zenoh_bus import ZenohBus, ZenohOptions
 
-__all__ = ["Launcher", "Child", "free_port", "summary_from_recording", "LaunchError"]
+if TYPE_CHECKING:
+    from logs.replay import RecordedProgress
+
+__all__ = ["Launcher", "Child", "free_port", "summary_from_recording", "LaunchError", "MAX_RESUMES"]
+
+MAX_RESUMES = 3  # coordinator deaths survived per run; one more aborts it
 
 
 class LaunchError(SwarmError):
@@ -136,6 +146,8 @@ class Launcher:
     zenoh_config: Path | None = None
     secure: Path | None = None  # a 'swarm certs' directory: mutual TLS + access control, one certificate per process
     progress: Callable[[int, int, float, str], None] | None = None
+    max_resumes: int = MAX_RESUMES
+    resume_timeout: float = 15.0  # seconds for the recording to show a dead coordinator gone
     warn: Callable[[str], None] = field(default=lambda msg: print(f"swarm run: warning: {msg}", file=sys.stderr))
     children: list[Child] = field(default_factory=list)
     bus: ZenohBus | None = None
@@ -150,6 +162,9 @@ class Launcher:
         self.run_id = self.run_id or f"{keys_safe(self.scenario.name)}-{secrets.token_hex(3)}"
         self.inbox = Inbox()
         self.alive_robots: set[str] = set()
+        self.resumed: list[dict[str, Any]] = []  # each coordinator death survived: step, cause
+        self._coordinator_tokens = 0  # coordinator liveliness tokens seen appearing (live)
+        self._coordinator_events = 0  # len(self.events) when the newest coordinator started
 
     @property
     def lease_ms(self) -> int:
@@ -223,17 +238,29 @@ class Launcher:
         self.bus.subscribe(keys.targets(self.run_id), self._on_targets)
         self.bus.subscribe(keys.events(self.run_id), self._on_event)
         self.bus.watch_tokens(keys.alive_all(self.run_id), lambda k, up: self.inbox.put("alive", (k, up)))
+        self.bus.watch_tokens(keys.alive(self.run_id, "coordinator"), self._on_coordinator_token)
         m = len(self.scenario.robots)
         common = self._common()
         self._spawn("recorder", "recorder", ["swarm", "record", *common, "--out", str(self.mcap_path), "--until-done", str(m)])
         self._wait_event(lambda ev: ev.kind == "ready" and ev.source == "recorder", "the recorder to start")
         timeouts = ["--startup-timeout", str(self.startup_timeout)]
-        self._spawn(
-            "coordinator", "coordinator", ["swarm", "coordinator", *common, "--wait-for", "recorder", "--step-timeout", str(self.step_timeout), *timeouts]
-        )
+        self._spawn_coordinator()
         for r in self.scenario.robots:
             self._spawn("robot", r.id, ["swarm", "robot", *common, "--id", r.id, "--wait-for", "coordinator,recorder", *timeouts])
         self._wait_event(lambda ev: ev.kind == "ready" and ev.source == "coordinator", f"the coordinator and {m} robots to be ready")
+
+    def _spawn_coordinator(self, *, resume: bool = False) -> Child:
+        n = sum(1 for c in self.children if c.role == "coordinator")
+        argv = ["swarm", "coordinator", *self._common(), "--wait-for", "recorder", "--step-timeout", str(self.step_timeout)]
+        argv += ["--startup-timeout", str(self.startup_timeout)]
+        if resume:
+            argv += ["--resume", str(self.mcap_path)]
+        self._coordinator_events = len(self.events)
+        return self._spawn("coordinator", "coordinator", argv, suffix=f".{n}" if n else "")
+
+    def _on_coordinator_token(self, key: str, up: bool) -> None:
+        if up:
+            self._coordinator_tokens += 1
 
     def _on_event(self, key: str, payload: bytes) -> None:
         try:
@@ -257,15 +284,66 @@ class Launcher:
         self.states[st.robot_id] = st
 
     def _check_children(self) -> None:
-        """A failed coordinator ends the run; a robot or the recorder dying is reported and survived."""
-        for c in self.children:
+        """A robot or the recorder dying is reported and survived; a dead coordinator is resumed."""
+        for c in list(self.children):
             if c.proc is None or c.proc.poll() in (None, 0) or c in self._reported:
                 continue
-            what = f"{c.role} {c.id} (pid {c.pid}) exited with status {c.proc.returncode}"
-            if c.role == "coordinator":
-                raise LaunchError(f"{what}; its log {c.log_path}:\n{c.tail()}")
             self._reported.append(c)
+            if c.role == "coordinator":
+                self._coordinator_died(c, f"the coordinator (pid {c.pid}) {_cause(c.proc.returncode)}")
+                continue
+            what = f"{c.role} {c.id} (pid {c.pid}) {_cause(c.proc.returncode)}"
             self.warn(f"{what}; the run goes on without it" + (" (the recording stops here)" if c.role == "recorder" else ""))
+
+    def _coordinator_died(self, dead: Child, what: str) -> None:
+        """Start a coordinator that resumes the run from the recording, or raise LaunchError.
+
+        Not resumed: one that reported an error (it failed on its own terms: the
+        recorder has stopped too), one whose run was over, one more death than
+        ``max_resumes``. The recording is read once it shows the dead one's
+        liveliness token gone: the recorder got everything the coordinator sent
+        before that, and flushes it within half a second.
+        """
+        assert dead.proc is not None
+        if self._run_over():
+            self.warn(f"{what} after the run was done")
+            return
+        tail = dead.tail()
+        log = f"its log {dead.log_path}" + (f":\n{tail}" if tail else " is empty")
+        if any(ev.kind == "error" and ev.source == "coordinator" for ev in self.events[self._coordinator_events :]):
+            raise LaunchError(f"{what} after reporting an error; {log}")
+        if len(self.resumed) >= self.max_resumes:
+            raise LaunchError(f"{what}: the coordinator died {len(self.resumed) + 1} times, giving up after {self.max_resumes} resumes; {log}")
+        progress = self._recording_after_death(what)
+        if progress.final:
+            raise LaunchError(f"{what} after its final step {progress.next_step - 1}, before saying done; {log}")
+        k = progress.next_step
+        self.resumed.append({"step": k, "cause": _cause(dead.proc.returncode, short=True), "exit": dead.proc.returncode, "pid": dead.pid})
+        fresh = k == 0  # nothing decided yet: a new coordinator starts the run afresh
+        how = "starting a new one (no step decided yet)" if fresh else f"resuming it from {self.mcap_path} at step {k}"
+        self.warn(f"{what}; {how} ({len(self.resumed)} of at most {self.max_resumes} resumes)")
+        self._spawn_coordinator(resume=not fresh)
+
+    def _recording_after_death(self, what: str) -> RecordedProgress:
+        """The recording's progress once it shows every coordinator token seen so far withdrawn."""
+        from logs.reader import stream_recording
+        from logs.replay import progress_of
+
+        key = keys.alive(self.run_id, "coordinator")
+        deadline = time.monotonic() + self.resume_timeout
+        while True:
+            recorder = [c for c in self.children if c.role == "recorder"]
+            if not recorder or not recorder[-1].alive():
+                raise LaunchError(f"{what}; it cannot be resumed: the recorder is not running, so there is no recording to resume from")
+            try:
+                progress = progress_of(stream_recording(self.mcap_path))
+                if progress.withdrawn[key] >= self._coordinator_tokens:
+                    return progress
+            except LogError:
+                pass  # nothing whole written yet: the recorder flushes every half second
+            if time.monotonic() >= deadline:
+                raise LaunchError(f"{what}; it cannot be resumed: after {self.resume_timeout:g} s {self.mcap_path} still does not show it gone")
+            time.sleep(0.1)
 
     def spawn_robot(self, robot_id: str, *, join: bool = True) -> Child:
         """Start (another) agent process for a robot of the team, e.g. one rejoining after a crash."""
@@ -335,10 +413,19 @@ class Launcher:
                 raise LaunchError(f"timed out after {timeout or self.startup_timeout:g} s waiting for {what}; logs in {self.out / 'logs'}")
 
     def wait(self) -> dict[str, Any]:
-        """Follow the run to its end, reap everything, and write ``summary.json``."""
+        """Follow the run to its end, reap everything, and write ``summary.json``.
+
+        If the run is aborted (LaunchError), every child is reaped first and
+        ``summary.json`` still says what was recorded, with ``aborted`` set to why.
+        """
         t0 = time.perf_counter()
         budget = self.step_timeout * (self.scenario.optimizer.iterations + 2)
-        self._wait_event(lambda ev: ev.kind == "done" and ev.source == "coordinator", "the coordinator to finish", timeout=budget)
+        try:
+            self._wait_event(lambda ev: ev.kind == "done" and ev.source == "coordinator", "the coordinator to finish", timeout=budget)
+        except LaunchError as exc:
+            self.stop()  # the recorder finishes the file on SIGINT
+            self._write_summary(self._aborted_summary(str(exc), loop_s=time.perf_counter() - t0))
+            raise
         loop_s = time.perf_counter() - t0
         deadline = time.monotonic() + 30.0
         for c in self.children:  # everyone exits by itself after the final step
@@ -352,10 +439,25 @@ class Launcher:
         self._check_children()
         self.stop()
         summary = summary_from_recording(self.mcap_path, self.scenario)
-        summary["loop_s"] = round(loop_s, 4)
+        self._write_summary(summary, loop_s=loop_s)
+        return summary
+
+    def _write_summary(self, summary: dict[str, Any], *, loop_s: float | None = None) -> None:
+        if loop_s is not None:
+            summary["loop_s"] = round(loop_s, 4)
         summary["run_id"] = self.run_id
+        summary["resumed"] = list(self.resumed)  # each coordinator death survived, in order
         summary["processes"] = [{"role": c.role, "id": c.id, "pid": c.pid, "exit": c.proc.returncode if c.proc else None} for c in self.children]
         (self.out / "summary.json").write_text(json.dumps(summary))
+
+    def _aborted_summary(self, why: str, *, loop_s: float) -> dict[str, Any]:
+        """What was recorded before the abort, and why; just the reason if the recording is unreadable."""
+        try:
+            summary = summary_from_recording(self.mcap_path, self.scenario)
+        except SwarmError as exc:
+            summary = {"scenario": self.scenario.name, "recording_error": str(exc)}
+        summary["aborted"] = why
+        summary["loop_s"] = round(loop_s, 4)
         return summary
 
     def stop(self) -> None:
@@ -380,6 +482,17 @@ class Launcher:
         summary["wall_s"] = round(time.perf_counter() - t0, 4)
         (self.out / "summary.json").write_text(json.dumps(summary))
         return summary
+
+
+def _cause(returncode: int | None, *, short: bool = False) -> str:
+    """How a child ended: "was killed by SIGKILL", "exited with status 1" (short: "SIGKILL", "exit status 1")."""
+    if returncode is not None and returncode < 0:
+        try:
+            name = signal.Signals(-returncode).name
+        except ValueError:
+            name = f"signal {-returncode}"
+        return name if short else f"was killed by {name}"
+    return f"exit status {returncode}" if short else f"exited with status {returncode}"
 
 
 def _interrupt_on_termination() -> dict[int, Any]:

@@ -69,6 +69,11 @@ def _replay_into(rec: Recording) -> tuple[CoordinatorCore, CheckResult]:
                 return core, CheckResult(
                     n, f"step {k}, robot {rid}: recorded target {t.targets[i].tolist()} but the optimizer proposes {proposed[i].tolist()}"
                 )
+        # A step's targets recorded again (re-sent, or decided again by a resumed coordinator)
+        # must be the same decision: only the first is fed to the optimizer, none goes unchecked.
+        for again in log.repeated_targets.get(k, ()):
+            if again.robot_ids != t.robot_ids or again.J != t.J or again.final != t.final or not np.array_equal(again.targets, t.targets):
+                return core, CheckResult(n, f"step {k}: targets recorded again for the step differ from the verified ones (team {list(again.robot_ids)}, J {again.J!r})")
     return core, CheckResult(len(log.steps))
 
 

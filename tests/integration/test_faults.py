@@ -7,7 +7,7 @@ import pytest
 
 from logs.replay import parse_run
 
-from _procs import pid_alive
+from _procs import pid_alive, swarm_children_of, wait_until
 
 pytestmark = pytest.mark.integration
 
@@ -169,3 +169,92 @@ def test_rejoining_a_finished_run_is_refused_at_once(swarm_run):
             swarm.rejoin("r2")
         assert time.monotonic() - t0 < 5.0
         swarm.wait()
+
+
+def _recorded_steps(path) -> int:
+    """How many steps the (live) recording has targets for, 0 while nothing whole is written."""
+    from logs.reader import stream_recording
+    from logs.replay import progress_of
+    from swarm.domain.errors import LogError
+
+    try:
+        return progress_of(stream_recording(path)).next_step
+    except LogError:
+        return 0
+
+
+def _coordinator_pids(launcher_pid: int) -> list[int]:
+    pids = []
+    for pid in swarm_children_of(launcher_pid):
+        try:
+            with open(f"/proc/{pid}/cmdline", "rb") as f:
+                argv = f.read().split(b"\0")
+        except OSError:
+            continue  # gone meanwhile
+        if b"coordinator" in argv:
+            pids.append(pid)
+    return pids
+
+
+def test_swarm_run_resumes_its_killed_coordinator_from_the_recording_and_the_run_is_swarm_sims(cli, tmp_path):
+    import json
+    import os
+
+    from swarm.app.sim import simulate
+    from swarm.domain.scenario import load_scenario
+
+    out = tmp_path / "D"
+    run = cli.start("run", "convex", "--iterations", "150", "--seed", "1", "--out", str(out))  # secure: certificates in D/certs
+    wait_until(lambda: _recorded_steps(out / "run.mcap") >= 40 or run.poll() is not None, 120, "step 40 in the recording")
+    [pid] = _coordinator_pids(run.pid)
+    os.kill(pid, signal.SIGKILL)
+    assert run.wait(180) == 0, run.stderr
+    assert "mutual TLS" in run.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    [resume] = summary["resumed"]
+    assert (resume["cause"], resume["exit"], resume["pid"]) == ("SIGKILL", -signal.SIGKILL, pid)
+    assert 40 <= resume["step"] < 150
+    said = [line for line in run.stderr.splitlines() if "resuming it from" in line]
+    assert len(said) == 1 and f"the coordinator (pid {pid}) was killed by SIGKILL" in said[0] and f"at step {resume['step']}" in said[0], run.stderr
+    assert "resuming at step" in (out / "logs" / "coordinator-coordinator.1.log").read_text()
+    assert [p["role"] for p in summary["processes"]].count("coordinator") == 2
+    # The resumed coordinator continued the same run: J is exactly swarm sim's, nobody was lost.
+    assert summary["J"] == simulate(load_scenario("convex").replace(iterations=150, seed=1)).J
+    assert summary["faults"] == [] and summary["recording_complete"]
+    check = cli.run("replay", str(out / "run.mcap"), "--check")
+    assert check.returncode == 0, check.stdout + check.stderr
+    assert check.stdout.strip() == "verified 150 steps"
+
+
+def test_a_coordinator_that_keeps_dying_is_resumed_a_bounded_number_of_times_then_the_run_aborts(cli, tmp_path):
+    import json
+    import os
+
+    from swarm.app.launcher import MAX_RESUMES
+
+    out = tmp_path / "D"
+    run = cli.start("run", "convex", "--iterations", "100000", "--seed", "1", "--out", str(out))
+    wait_until(lambda: _recorded_steps(out / "run.mcap") >= 5 or run.poll() is not None, 120, "step 5 in the recording")
+    killed: list[int] = []
+    children: set[int] = set()
+    deadline = time.monotonic() + 120
+    while run.poll() is None:
+        assert time.monotonic() < deadline, f"still running after {len(killed)} coordinators killed:\n{run.stderr}"
+        children.update(swarm_children_of(run.pid))
+        for pid in _coordinator_pids(run.pid):
+            if pid not in killed:  # every new one dies at once, most before they are even on the bus
+                os.kill(pid, signal.SIGKILL)
+                killed.append(pid)
+        time.sleep(0.02)
+    assert run.wait(30) == 2, run.stderr
+    assert len(killed) == MAX_RESUMES + 1, (killed, run.stderr)
+    assert f"the coordinator died {MAX_RESUMES + 1} times, giving up after {MAX_RESUMES} resumes" in run.stderr
+    assert "Traceback" not in run.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert "giving up" in summary["aborted"]
+    assert [r["pid"] for r in summary["resumed"]] == killed[:MAX_RESUMES]
+    assert all(r["cause"] == "SIGKILL" for r in summary["resumed"])
+    assert len(summary["J"]) >= 5
+    # Every process the launcher started is gone: robots, recorder, every coordinator.
+    assert children >= set(killed)
+    wait_until(lambda: not any(pid_alive(p) for p in children), 10, "every child to be reaped")

@@ -19,6 +19,11 @@ pytestmark = pytest.mark.integration
 
 def _tamper_one_J(src, dst, step):
     """Copy an MCAP, changing the J of one targets message (by 1e-6)."""
+    _copy(src, dst, step, lambda t: [Targets(t.step, t.robot_ids, t.targets, t.J + 1e-6, t.final, t.t_ns)])
+
+
+def _copy(src, dst, step, instead):
+    """Copy an MCAP, writing ``instead(t)`` (a list of Targets) in place of the targets ``t`` of one step."""
     with open(src, "rb") as f, open(dst, "wb") as g:
         reader = make_reader(f)
         w = Writer(g)
@@ -31,12 +36,13 @@ def _tamper_one_J(src, dst, step):
                 schemas[schema.id] = w.register_schema(schema.name, schema.encoding, schema.data)
             if channel.id not in channels:
                 channels[channel.id] = w.register_channel(channel.topic, channel.message_encoding, schemas.get(channel.schema_id, 0), channel.metadata)
-            data = message.data
+            out = [message.data]
             if channel.metadata.get("type") == "targets":
-                t = Targets.from_msgpack(data)
+                t = Targets.from_msgpack(message.data)
                 if t.step == step:
-                    data = Targets(t.step, t.robot_ids, t.targets, t.J + 1e-6, t.final, t.t_ns).to_msgpack()
-            w.add_message(channels[channel.id], message.log_time, data, message.publish_time, message.sequence)
+                    out = [u.to_msgpack() for u in instead(t)]
+            for data in out:
+                w.add_message(channels[channel.id], message.log_time, data, message.publish_time, message.sequence)
         w.finish()
 
 
@@ -52,6 +58,23 @@ def test_check_verifies_a_fresh_run_and_catches_a_tampered_J(cli, convex150, tmp
     assert res.returncode == 1, res.stdout + res.stderr
     assert "step 70" in res.stdout
     assert "Traceback" not in res.stderr
+
+
+def test_check_verifies_every_targets_message_of_a_step_not_only_the_first(cli, convex150, tmp_path):
+    """A step's targets recorded twice (re-sent, or decided again after a resume) must be one decision."""
+    import numpy as np
+
+    proc, out = convex150
+    assert proc.returncode == 0, proc.stderr
+    again = tmp_path / "again.mcap"  # the same decision once more, later (its own time): still verified
+    _copy(out / "run.mcap", again, 70, lambda t: [t, Targets(t.step, t.robot_ids, t.targets, t.J, t.final, t.t_ns + 1)])
+    ok = cli.run("replay", str(again), "--check")
+    assert ok.returncode == 0 and ok.stdout.strip() == "verified 150 steps", ok.stdout + ok.stderr
+    other = tmp_path / "other.mcap"  # a different decision recorded after the verified one: caught
+    _copy(out / "run.mcap", other, 70, lambda t: [t, Targets(t.step, t.robot_ids, t.targets + np.float64(0.01), t.J, t.final, t.t_ns)])
+    res = cli.run("replay", str(other), "--check")
+    assert res.returncode == 1, res.stdout + res.stderr
+    assert "step 70: targets recorded again for the step differ" in res.stdout
 
 
 @pytest.mark.parametrize("rate", ["0", "20"])
