@@ -335,13 +335,14 @@ class Launcher:
             recorder = [c for c in self.children if c.role == "recorder"]
             if not recorder or not recorder[-1].alive():
                 raise LaunchError(f"{what}; it cannot be resumed: the recorder is not running, so there is no recording to resume from")
+            began = time.monotonic()  # a long recording takes a while to read: the last try starts after the deadline
             try:
                 progress = progress_of(stream_recording(self.mcap_path))
                 if progress.withdrawn[key] >= self._coordinator_tokens:
                     return progress
             except LogError:
                 pass  # nothing whole written yet: the recorder flushes every half second
-            if time.monotonic() >= deadline:
+            if began >= deadline:
                 raise LaunchError(f"{what}; it cannot be resumed: after {self.resume_timeout:g} s {self.mcap_path} still does not show it gone")
             time.sleep(0.1)
 

@@ -57,3 +57,32 @@ def test_a_stream_is_read_once_and_then_knows_how_the_file_ended(tmp_path):
 
     with pytest.raises(LogError, match="read once"):
         list(stream)
+
+
+def test_the_progress_of_a_recording_still_being_written_is_read_up_to_its_last_flushed_chunk(tmp_path):
+    """What ``swarm run`` reads to resume a dead coordinator: a live file, no summary or footer yet."""
+    import msgpack
+    import numpy as np
+
+    from logs.replay import progress_of
+
+    path = tmp_path / "live.mcap"
+    f = open(path, "wb")
+    try:
+        w = Writer(f)
+        w.start(profile="swarm-coverage")
+        tg = w.register_channel("swarm/t/targets", "msgpack", 0, {"type": "targets"})
+        alive = w.register_channel("swarm/t/alive/coordinator", "msgpack", 0, {"type": "liveliness"})
+        w.add_message(alive, 0, msgpack.packb({"alive": True, "t_ns": 0}), 0, 0)
+        for k in (0, 1, 2, 3, 7):  # step 7: a stray far step does not count, 4 is the next one to decide
+            w.add_message(tg, k + 1, Targets(step=k, robot_ids=("r1",), targets=np.zeros((1, 2)), J=0.5).to_msgpack(), k + 1, k + 1)
+        w.add_message(alive, 9, msgpack.packb({"alive": False, "t_ns": 9}), 9, 9)
+        w.flush()  # what the recorder does every half second
+        w.add_message(tg, 10, Targets(step=4, robot_ids=("r1",), targets=np.zeros((1, 2)), J=0.5).to_msgpack(), 10, 10)  # not flushed
+        stream = stream_recording(path)
+        progress = progress_of(stream)
+        assert not stream.complete
+        assert (progress.next_step, progress.final) == (4, False)
+        assert progress.withdrawn == {"swarm/t/alive/coordinator": 1}
+    finally:
+        f.close()
