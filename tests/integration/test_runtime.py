@@ -85,17 +85,32 @@ def test_ctrl_c_stops_every_process(cli, tmp_path):
     wait_until(lambda: not any(pid_alive(p) for p in children), 10, "children to be gone")
 
 
-def test_a_coordinator_that_dies_fails_the_run_cleanly_and_nothing_survives(cli, tmp_path):
+def test_a_coordinator_that_dies_is_resumed_and_nothing_survives_the_run_stopped_then(cli, tmp_path):
+    # Dying coordinators are resumed (tests/integration/test_faults.py); here the run is then stopped.
     proc = cli.start("run", "convex", "--iterations", "100000", "--out", str(tmp_path / "D"))
     proc.wait_for_output("step 1/", 120)
     children = [int(p) for p in subprocess.run(["pgrep", "-P", str(proc.pid)], capture_output=True, text=True).stdout.split()]
-    coordinator = next(p for p in children if b"\0coordinator\0" in Path(f"/proc/{p}/cmdline").read_bytes())
+
+    def coordinators() -> list[int]:
+        found = []
+        for p in swarm_children_of(proc.pid):
+            try:
+                if b"\0coordinator\0" in Path(f"/proc/{p}/cmdline").read_bytes():
+                    found.append(p)
+            except OSError:
+                pass
+        return found
+
+    [coordinator] = coordinators()
     os.kill(coordinator, signal.SIGKILL)
+    proc.wait_for_output("resuming it from", 60)
+    wait_until(lambda: any(p != coordinator for p in coordinators()), 30, "the resumed coordinator")
+    children += coordinators()
+    os.kill(proc.pid, signal.SIGTERM)
     proc.wait(60)
-    assert proc.returncode == 2
-    assert "coordinator" in proc.stderr and "Traceback" not in proc.stderr
+    assert proc.returncode == 130 and "Traceback" not in proc.stderr, proc.stderr
     wait_until(lambda: not any(pid_alive(p) for p in children), 15, "children to be gone")
-    # What was recorded up to the failure is still readable.
+    # What was recorded up to the stop is still readable.
     from logs.reader import read_recording
 
     rec = read_recording(tmp_path / "D" / "run.mcap")
