@@ -46,7 +46,10 @@ arrived, and every 16 steps while nothing changes):
    count 1/2), from four starts: greedy (largest range first, each robot at
    the candidate adding most; when the map has not changed since the last
    plan, each robot at one of its 4 best candidates, drawn from the
-   ``"explore"`` stream (step), so the search goes on while the team stands),
+   ``"explore"`` stream (step), so the search goes on while the team stands)
+   together with ``restarts`` = 6 randomised greedy ones drawn from the same
+   stream, searched side by side (one matrix product per robot for all of
+   them) and the best kept,
    the old targets, the current positions, and the best configuration
    measured so far (J from the reported polygons, in ``observe``). Each is
    improved by coordinate ascent over the candidates (each robot to its best
@@ -63,7 +66,19 @@ arrived, and every 16 steps while nothing changes):
    The choice replaces the old targets only if higher by 1% (no thrashing);
    robots of equal range are then matched to targets by pairwise swaps that
    shorten the summed path.
-5. Motion: a navigation function phi_i (8-connected geodesic distance to the
+5. Frontier exploration: the placement sees only a range past the frontier,
+   so a corridor leading to unseen rooms is worth little to it. Each
+   4-connected component of live unknown cells worth min(its area, A -
+   area(seen)) >= 2% of A that no target's view reaches into (or any, once
+   the team has arrived) gets the nearest robot not yet sent (at most half
+   the team), which heads for the traversable cell nearest to it within
+   radius + 2 cells of the component's frontier, through free cells. An
+   explorer that arrives goes on at once to the next frontier point (not
+   within 0.75 m of one reached before); one that has not arrived in twice
+   the journey's time and 20 steps gives up. Journeys must end within the
+   first 40% of the mission (``explore_budget``) and take at most half the
+   steps left: then the team is placed.
+6. Motion: a navigation function phi_i (8-connected geodesic distance to the
    target over traversable cells, by repeated relaxation) per target. Each step
    robot i moves to the point of rings of radius max_step, max_step/2,
    max_step/4 around x_i (or straight onto the target when within max_step)
@@ -76,7 +91,7 @@ arrived, and every 16 steps while nothing changes):
    one parked within 1.2 m of a robot blocked for 3 steps moves away from it
    (doors); one that made no progress for 10 steps takes a random feasible
    sidestep drawn from the ``"explore"`` stream (robot id, step).
-6. Refinement on measured J: once every robot stands at its target, one robot
+7. Refinement on measured J: once every robot stands at its target, one robot
    per step (in turn) tries a move of up to max_step in a direction drawn from
    the ``"explore"`` stream (robot id, step), the others at the refined
    configuration; the J measured there next step is kept if higher by more
@@ -91,6 +106,7 @@ The map persists across team changes (:meth:`Explorer.for_team`).
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
 import shapely
@@ -108,6 +124,7 @@ _STALLED = 3  # steps without progress after which a robot counts as blocked
 _MAKE_WAY = 1.2  # metres: a robot parked this close to a blocked one moves away from it
 _STAY = 1.0  # metres: a robot whose target is this near keeps its view while the others travel
 _YIELD = 0.3  # metres of progress a blocked robot may give up to step aside
+_VISITED = 0.75  # metres: a frontier point this near one reached before is not gone to again
 _NEIGHBOURS = ((0, 1, 1.0), (1, 0, 1.0), (0, -1, 1.0), (-1, 0, 1.0), (1, 1, math.sqrt(2)), (1, -1, math.sqrt(2)), (-1, 1, math.sqrt(2)), (-1, -1, math.sqrt(2)))
 
 
@@ -338,6 +355,16 @@ class Explorer:
         self.w = 1.0
         self.travel_cost = 4e-4  # J given up per metre of travel, when choosing between placements
         self.wall_value = 0.5  # a wall cell is about half free space
+        self.restarts = 6  # randomised greedy restarts of the placement search per plan
+        # Frontier exploration (see _explorers): a component of live unknown space worth
+        # min(its area, the free area not yet seen) of at least this fraction of A gets a robot.
+        self.explore_min = 0.02
+        self.explore_budget = 0.4  # frontier journeys end within this fraction of the mission: then the team is placed
+        self._live: np.ndarray | None = None
+        self._exploring: dict[int, np.ndarray] = {}  # robot index -> the frontier point it heads for
+        self._visited: list[np.ndarray] = []  # frontier points reached
+        self._continue: set[int] = set()  # explorers that reached their point since the last plan
+        self._explore_by: dict[int, int] = {}  # robot index -> the step by which it should be there
         self.switch_gain = 0.01  # relative gain in worth (below) a new plan needs to replace the targets
         self._cache: dict[float, dict[int, np.ndarray]] = {}
         self._block_prev = np.zeros_like(self.map.seen)
@@ -379,6 +406,12 @@ class Explorer:
         self._x = x
         for i, poly in enumerate(feasible.polygons):
             self.map.add(x[i], poly, float(self.ranges[i]))
+        for i, t in list(self._exploring.items()):
+            # Reached, or given up on (twice the journey's time and 20 steps): not again.
+            if np.hypot(*(x[i] - t)) <= 2.0 * self.max_step or step > self._explore_by[i]:
+                self._visited.append(t)
+                del self._exploring[i]
+                self._continue.add(i)
         if self.targets is None or self._due(step):
             before = None if self.targets is None else self.targets.copy()
             self._plan(x, feasible.separation, step)
@@ -446,6 +479,8 @@ class Explorer:
         """Re-plan every ``replan`` steps while the map grows by more than a sliver, and
         every ``4 * replan`` steps on any change (noise keeps adding a few cells)."""
         since = step - self._plan_step
+        if self._continue and since >= 2:
+            return True  # an explorer reached its frontier point: on to the next
         if since < self.replan:
             return False
         if self.targets is not None and not self._arrived and np.all(np.hypot(*(self.targets - self._x).T) <= self.max_step):
@@ -504,6 +539,7 @@ class Explorer:
         else:
             w = max(0.0, min(1.0, remaining / live_area))
         self.w = w
+        self._live = live
         v = np.where(free, 1.0, np.where(live, w, np.where(m.wall, self.wall_value, 0.0)))
         return v.reshape(-1).astype(np.float32)
 
@@ -565,8 +601,9 @@ class Explorer:
         # as good) the old targets and the current positions.
         # An idle plan (the map unchanged) replaces the greedy start, which would repeat
         # itself, by a randomised greedy one (each robot among its best few candidates).
-        rng = stream(self.mission.seed, "explore", step=step) if self._idle else None
-        self._idle = False
+        g = stream(self.mission.seed, "explore", step=step)
+        idle, self._idle = self._idle, False
+        rng = g if idle else None
         starts: list[np.ndarray | None] = [None]
         for s in (self.targets, x, self._best_x):
             if s is not None:
@@ -574,7 +611,8 @@ class Explorer:
                 if np.all(sok & trav[sy, sx]):
                     starts.append(s)
         lam = self.travel_cost * self.mission.free_area / (m.h * m.h)  # cells of value per metre
-        placements = self._place(cand, masks, values, block, trav, sep, starts, rng)
+        restarts = [g] * self.restarts  # drawn one after the other from the same stream
+        placements = self._place(cand, masks, values, block, trav, sep, starts, rng, restarts)
         # Choose between the new plan, the current targets and the best configuration measured
         # by the coverage they give summed over the rest of the mission, travel included.
         known = np.where(m.seen & ~m.wall, 1.0, np.where(m.wall, self.wall_value, 0.0)).reshape(-1).astype(np.float32)
@@ -629,6 +667,92 @@ class Explorer:
         if chosen is not self.targets:
             self._arrived = False
         self.targets = self._assign(x, np.array(chosen, dtype=float), trav)
+        # Once the team stands where the placement wants it (which explores only as far as a
+        # range past the frontier), robots go on to the frontier; one that reached its frontier
+        # point goes on from there at once.
+        # Before that, a component no robot's target sees into is explored too.
+        rest = set(range(len(x))) - set(self._exploring) - self._continue
+        passes: list[tuple[set[int], np.ndarray | None]] = [(self._continue - set(self._exploring), None)]
+        if self._arrived or idle:
+            passes.append((rest, None))
+        elif rest:
+            passes.append((rest, np.logical_or.reduce(self._at(self.targets, block)[1]).reshape(m.ny, m.nx)))
+        self._continue = set()
+        for robots, seen_by in passes:
+            if not robots:
+                continue
+            fresh = self._explorers(x, trav, reach, left, robots, seen_by)
+            self._exploring.update(fresh)
+            for i, t in fresh.items():
+                ty, tx, _ = m.cell(t[None])
+                self._explore_by[i] = step + int(2.0 * reach[i][ty[0], tx[0]] / self.max_step) + 20
+        for i, t in self._exploring.items():
+            self.targets[i] = t
+            ty, tx, _ = m.cell(t[None])
+            self._fields[i] = _geodesic(trav, (int(ty[0]), int(tx[0])))
+            self._arrived = False
+
+    def _explorers(self, x: np.ndarray, trav: np.ndarray, reach: list[np.ndarray], left: int, robots: set[int], seen_by: np.ndarray | None = None) -> dict[int, np.ndarray]:
+        """Robots sent to the frontier: robot index -> the point it heads for.
+
+        The placement alone sees only as far as a robot's range past a frontier,
+        so a corridor leading to unseen rooms is worth little to it. Here each
+        connected component of live unknown space worth min(its area, A -
+        area(seen)) >= ``explore_min`` * A, largest first, gets the robot nearest
+        to it (geodesic, over traversable cells) among ``robots`` not yet sent
+        (at most half the team explores; a component whose frontier an
+        explorer already heads for is taken, and with ``seen_by`` one that
+        the placement's views reach into is left to it), if the journey takes
+        at most half the steps left and ends within the first
+        ``explore_budget`` of the mission (exploring later would cost more
+        coverage on the way than it can win back). The robot heads for the traversable cell nearest to it within
+        radius + 2 cells of the component's frontier through free cells, away
+        from the frontier points reached before (``_VISITED``).
+        """
+        m = self.map
+        remaining = self.mission.free_area - m.seen_area
+        need = self.explore_min * self.mission.free_area
+        if self._live is None or remaining < need:
+            return {}
+        labels, sizes = _components(self._live)
+        free = m.seen & ~m.wall
+        k = math.ceil(self.mission.radius / m.h) + 2
+        out: dict[int, np.ndarray] = {}
+        limit = max(1, len(x) // 2) - len(self._exploring)
+        heading = [tuple(c) for c in np.stack(m.cell(np.array(list(self._exploring.values())).reshape(-1, 2))[:2], axis=1).tolist()]
+        seen_pts = np.array(self._visited) if self._visited else np.zeros((0, 2))
+        for c in np.argsort(-sizes, kind="stable").tolist():
+            if len(out) >= limit or min(float(sizes[c]) * m.h * m.h, remaining) < need:
+                break
+            # Stand points: traversable, within k cells of the component's frontier (the seen
+            # free cells next to it) through free cells, so never behind a wall.
+            near = free & _shift_or(labels == c + 1, 1)
+            for _ in range(k):
+                near = _shift_or(near, 1) & free
+            if seen_by is not None and (seen_by & (labels == c + 1)).any():
+                continue  # the placement already looks into it
+            stand = near & trav
+            if not stand.any() or any(stand[c_] for c_ in heading):
+                continue
+            cells = np.argwhere(stand)
+            pts = np.stack([m.xc[cells[:, 1]], m.yc[cells[:, 0]]], axis=1)
+            if len(seen_pts):
+                far = np.min(np.sum((pts[:, None, :] - seen_pts[None, :, :]) ** 2, axis=2), axis=1) > _VISITED**2
+                cells, pts = cells[far], pts[far]
+                if len(cells) == 0:
+                    continue
+            best: tuple[float, int, int] | None = None
+            for i in sorted(robots):
+                if i in out:
+                    continue
+                d = reach[i][cells[:, 0], cells[:, 1]]
+                j = int(np.argmin(d))
+                arrive = self.horizon - left + d[j] / self.max_step  # the step it would get there
+                if np.isfinite(d[j]) and d[j] / self.max_step <= left / 2.0 and arrive <= self.explore_budget * self.horizon and (best is None or d[j] < best[0]):
+                    best = (float(d[j]), i, j)
+            if best is not None:
+                out[best[1]] = pts[best[2]].copy()
+        return out
 
     def _score_of(self, pts: np.ndarray, robots: list[int], values: np.ndarray, block: np.ndarray) -> float:
         """Value (cells) of what robots ``robots`` see from ``pts`` ((len(robots), 2) metres)."""
@@ -647,6 +771,7 @@ class Explorer:
         sep: float,
         starts: list[np.ndarray | None],
         rng: np.random.Generator | None = None,
+        restarts: Sequence[np.random.Generator] = (),
     ) -> list[np.ndarray]:
         """One placement (targets, (M, 2) metres) per start.
 
@@ -658,11 +783,70 @@ class Explorer:
         fm = {r: mk.astype(np.float32) for r, mk in masks.items()}
         out = []
         for init in starts:
-            x, mk = self._greedy(cand, masks, fm, values, sep, rng) if init is None else self._at(init, block)
-            x, mk = self._ascent(x, mk, cand, masks, fm, values, sep)
+            if init is None:
+                # Greedy, then randomised greedy restarts (each robot among its best few
+                # candidates), searched side by side: the best after coordinate ascent goes on.
+                x, mk = self._search(cand, masks, fm, values, sep, [rng, *restarts])
+            else:
+                x, mk = self._ascent(*self._at(init, block), cand, masks, fm, values, sep)
             x, _ = self._pattern(x, mk, values, block, trav, sep)
             out.append(x)
         return out
+
+    def _search(
+        self, cand: np.ndarray, masks: dict[float, np.ndarray], fm: dict[float, np.ndarray], values: np.ndarray, sep: float, gens: list[np.random.Generator | None]
+    ) -> tuple[np.ndarray, list[np.ndarray]]:
+        """Greedy placements (``None``: deterministic, else randomised by that generator),
+        each improved by coordinate ascent over the candidates; the best one.
+
+        The R placements are searched together: a robot's gains in all of them are
+        one (C, N) x (N, R) product, which costs little more than one of them alone.
+        """
+        R, M = len(gens), len(self.ids)
+        order = np.argsort(-self.ranges, kind="stable").tolist()
+        idx = np.zeros((R, M), dtype=np.int64)
+        placed: list[int] = []
+
+        def gains(i: int, others: list[int]) -> np.ndarray:
+            """(C, R): value robot i adds at each candidate in each placement, -inf too close to another robot."""
+            if others:
+                cov = np.logical_or.reduce([masks[float(self.ranges[j])][idx[:, j]] for j in others])  # (R, N)
+            else:
+                cov = np.zeros((R, values.size), dtype=bool)
+            G = fm[float(self.ranges[i])] @ np.where(cov, np.float32(0.0), values[None, :]).T
+            for j in others:
+                G[np.sum((cand[:, None, :] - cand[idx[:, j]][None, :, :]) ** 2, axis=2) < sep * sep] = -np.inf
+            return G
+
+        for i in order:
+            G = gains(i, placed)
+            for q, g in enumerate(gens):
+                k = int(np.argmax(G[:, q]))
+                if g is not None:
+                    top = np.argsort(-G[:, q], kind="stable")[:4]
+                    top = top[np.isfinite(G[top, q])]
+                    k = int(top[g.integers(len(top))]) if len(top) else k
+                idx[q, i] = k
+            placed.append(i)
+        for _ in range(6):
+            improved = False
+            for i in order:
+                others = [j for j in range(M) if j != i]
+                G = gains(i, others)
+                here = G[idx[:, i], np.arange(R)]
+                k = np.argmax(G, axis=0)
+                better = G[k, np.arange(R)] > here + 1e-6
+                idx[better, i] = k[better]
+                improved |= bool(better.any())
+            if not improved:
+                break
+        mks = [[masks[float(self.ranges[i])][idx[q, i]] for i in range(M)] for q in range(R)]
+        q = max(range(R), key=lambda q: self._covered(mks[q], values))
+        return cand[idx[q]].copy(), mks[q]
+
+    @staticmethod
+    def _covered(mk: list[np.ndarray], values: np.ndarray) -> float:
+        return float(values[np.logical_or.reduce(mk)].sum())
 
     def _at(self, x: np.ndarray, block: np.ndarray) -> tuple[np.ndarray, list[np.ndarray]]:
         return x.copy(), [self._rays[float(self.ranges[i])].masks(self.map, block, p[None])[0] for i, p in enumerate(x)]
@@ -676,25 +860,6 @@ class Explorer:
         for j in others:
             gain = np.where(np.sum((cand - x[j]) ** 2, axis=1) >= sep * sep, gain, -np.inf)
         return gain
-
-    def _greedy(
-        self, cand: np.ndarray, masks: dict[float, np.ndarray], fm: dict[float, np.ndarray], values: np.ndarray, sep: float, rng: np.random.Generator | None = None
-    ) -> tuple[np.ndarray, list[np.ndarray]]:
-        """Largest range first, each robot at the candidate adding most (with ``rng``: one of the 4 adding most)."""
-        M = len(self.ids)
-        x = np.zeros((M, 2))
-        mk = [np.zeros(self.map.nx * self.map.ny, dtype=bool) for _ in range(M)]
-        placed: list[int] = []
-        for i in np.argsort(-self.ranges, kind="stable").tolist():
-            gain = self._gains(i, x, mk, cand, fm, values, placed, sep)
-            k = int(np.argmax(gain))
-            if rng is not None:
-                top = np.argsort(-gain, kind="stable")[:4]
-                top = top[np.isfinite(gain[top])]
-                k = int(top[rng.integers(len(top))]) if len(top) else k
-            x[i], mk[i] = cand[k], masks[float(self.ranges[i])][k]
-            placed.append(i)
-        return x, mk
 
     def _ascent(self, x: np.ndarray, mk: list[np.ndarray], cand: np.ndarray, masks: dict[float, np.ndarray], fm: dict[float, np.ndarray], values: np.ndarray, sep: float) -> tuple[np.ndarray, list[np.ndarray]]:
         """Coordinate ascent: each robot in turn to its best candidate given the others."""
@@ -849,6 +1014,30 @@ class Explorer:
         if not feasible(out[None])[0]:
             return x.copy()
         return out
+
+
+def _components(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """4-connected components of ``mask`` ((ny, nx) bool): labels (0 outside, 1..n) and the n sizes in cells."""
+    ny, nx = mask.shape
+    flat = mask.reshape(-1)
+    labels = np.zeros(ny * nx, dtype=np.int32)
+    sizes: list[int] = []
+    for start in np.flatnonzero(flat).tolist():
+        if labels[start]:
+            continue
+        n = len(sizes) + 1
+        labels[start] = n
+        stack, size = [start], 0
+        while stack:
+            c = stack.pop()
+            size += 1
+            y, xx = divmod(c, nx)
+            for nb, ok in ((c - nx, y > 0), (c + nx, y < ny - 1), (c - 1, xx > 0), (c + 1, xx < nx - 1)):
+                if ok and flat[nb] and not labels[nb]:
+                    labels[nb] = n
+                    stack.append(nb)
+        sizes.append(size)
+    return labels.reshape(ny, nx), np.array(sizes, dtype=np.int64)
 
 
 def _cross(a: np.ndarray) -> np.ndarray:
