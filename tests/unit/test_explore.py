@@ -174,3 +174,91 @@ def test_beats_cao_on_obstacles3() -> None:
     J_explore = simulate(sc.replace(algorithm="explore")).J[-1]
     J_cao = simulate(sc.replace(algorithm="cao")).J[-1]
     assert J_explore > 0.5 > J_cao + 0.05  # the oracle reaches 0.524, CAO about 0.40
+
+
+def test_components_are_four_connected() -> None:
+    mask = np.array(
+        [
+            [1, 1, 0, 0, 1],
+            [0, 1, 0, 0, 1],
+            [0, 0, 1, 0, 0],
+            [1, 0, 0, 0, 1],
+        ],
+        dtype=bool,
+    )
+    labels, sizes = explore._components(mask)
+    assert sorted(sizes.tolist()) == [1, 1, 1, 2, 3]  # the diagonal neighbour (2, 2) is a component of its own
+    assert labels[0, 0] == labels[1, 1] != labels[2, 2]
+    assert (labels[~mask] == 0).all() and (labels[mask] > 0).all()
+
+
+def _corridor(door: tuple[float, float]) -> tuple[Explorer, np.ndarray]:
+    """A seen corridor (y 1-3) walled all round but for a door in its north wall; unseen beyond.
+
+    The walls are one cell thick, as a wall edge is rasterised: the unseen room touches
+    the corridor's wall everywhere, and opens onto the corridor only at the door.
+    """
+    sc = load_scenario("convex")
+    robots = tuple(dataclasses.replace(r, range=2.0) for r in sc.robots[:2])
+    mission = Mission(name="corridor", seed=1, robots=robots, optimizer=sc.optimizer, radius=0.3, free_area=60.0, bounds=(0.0, 0.0, 20.0, 10.0))
+    opt = Explorer(mission)
+    m = opt.map
+    X, Y = np.meshgrid(m.xc, m.yc)
+    inside = (X > 0.6) & (X < 19.4) & (Y > 1.0) & (Y < 3.0)
+    wall = ~inside & (X > 0.4) & (X < 19.6) & (Y > 0.8) & (Y < 3.2)
+    wall &= ~((X > door[0]) & (X < door[1]) & (Y > 3.0))
+    door_cells = (X > door[0]) & (X < door[1]) & (Y >= 3.0) & (Y < 3.2)
+    m.seen[:] = inside | wall | door_cells
+    m.wall[:] = wall
+    m.wall_hits[wall] = 1
+    x = np.array([[2.0, 2.0], [10.0, 2.0]])
+    return opt, x
+
+
+def _send(opt: Explorer, x: np.ndarray, step: int) -> dict[int, np.ndarray]:
+    m = opt.map
+    opt._values(x, m.wall)
+    trav = opt._traversable(x)
+    reach = [explore._geodesic(trav, (int(iy), int(ix))) * m.h for iy, ix in zip(*m.cell(x)[:2])]
+    return opt._explorers(x, trav, reach, opt.horizon - step, {0, 1})
+
+
+def test_the_nearest_robot_is_sent_to_the_door_not_to_the_wall_behind_which_the_unseen_room_lies() -> None:
+    opt, x = _corridor(door=(15.0, 16.5))
+    sent = _send(opt, x, step=0)
+    assert list(sent) == [1]
+    t = sent[1]
+    # On the corridor side of the door, within reach of it: not below the wall nearest to
+    # the robot (x = 10), which the unseen room also touches.
+    assert 14.0 < t[0] < 17.5 and 1.0 < t[1] < 3.0
+
+
+def test_no_frontier_journey_that_would_end_after_the_exploration_budget() -> None:
+    opt, x = _corridor(door=(15.0, 16.5))
+    late = int(opt.explore_budget * opt.horizon) - 5  # 5 steps left: the 5 m journey takes 20
+    assert _send(opt, x, step=late) == {}
+    assert _send(opt, x, step=late - 40) != {}
+
+
+def test_placement_restarts_never_lose_to_the_plain_greedy() -> None:
+    sc = load_scenario("obstacles5")
+    opt = Explorer(sc.mission())
+    _drive(opt, "obstacles5", 30)
+    m = opt.map
+    x = opt._x
+    trav = opt._traversable(x)
+    values = opt._values(x, m.wall)
+    cells = np.argwhere(trav)[::7]
+    cand = np.stack([m.xc[cells[:, 1]], m.yc[cells[:, 0]]], axis=1)
+    masks = {r: opt._cell_masks(r, m.wall, cells) for r in opt._rays}
+    fm = {r: mk.astype(np.float32) for r, mk in masks.items()}
+    sep = sc.mission().separation + 0.05
+    plain = opt._search(cand, masks, fm, values, sep, [None])
+    gens = [np.random.default_rng(k) for k in range(6)]
+    best = opt._search(cand, masks, fm, values, sep, [None, *gens])
+    assert opt._covered(best[1], values) >= opt._covered(plain[1], values)
+    # The one kept is the best of those searched: each restart alone is no better.
+    for g in [np.random.default_rng(k) for k in range(6)]:
+        alone = opt._search(cand, masks, fm, values, sep, [g])
+        assert opt._covered(alone[1], values) <= opt._covered(best[1], values) + 1e-3
+    assert np.min(np.hypot(*(best[0][:, None, :] - best[0][None, :, :]).transpose(2, 0, 1)) + np.eye(len(x)) * 99) >= sep - 1e-9
