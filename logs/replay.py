@@ -61,6 +61,25 @@ class RunLog:
         return sorted(self.targets)
 
 
+def misaddressed(m: Recorded, msg: object) -> str | None:
+    """``"spoofed_key"`` if ``msg`` is not what the key it was recorded on may carry, else None.
+
+    The key is the sender (access control binds keys to certificates): a state
+    only on its own robot's state key, targets only on the targets key, an
+    event only on its source's event key. What the coordinator dropped as
+    such is not the run's, here either.
+    """
+    if isinstance(msg, RobotState):
+        ok = keys.parse_robot_state(m.topic) == msg.robot_id
+    elif isinstance(msg, Targets):
+        ok = m.kind == "targets"
+    elif isinstance(msg, Event):
+        ok = keys.parse_event(m.topic) == msg.source
+    else:
+        ok = True
+    return None if ok else "spoofed_key"
+
+
 def parse_run(rec: Recording | RecordingStream) -> RunLog:
     log = RunLog()
     for m in rec:
@@ -70,6 +89,9 @@ def parse_run(rec: Recording | RecordingStream) -> RunLog:
             msg = decode(m.data)
         except ProtocolError as exc:
             log.malformed[exc.reason] += 1
+            continue
+        if (why := misaddressed(m, msg)) is not None:
+            log.malformed[why] += 1
             continue
         if isinstance(msg, RobotState):
             step = log.states.setdefault(msg.step, {})
@@ -200,6 +222,9 @@ class _Tally:
             msg = decode(m.data)
         except ProtocolError as exc:
             self.malformed[exc.reason] += 1
+            return
+        if (why := misaddressed(m, msg)) is not None:
+            self.malformed[why] += 1
             return
         if isinstance(msg, RobotState):
             step = self.poses.setdefault(msg.step, {})

@@ -566,6 +566,7 @@ def summary_from_recording(path: Path, scenario: Scenario) -> dict[str, Any]:
     per step, what the summary keeps (J and the poses), never the messages.
     """
     from logs.reader import stream_recording
+    from logs.replay import misaddressed
     from swarm.app.sim import run_summary, true_coverage
 
     rec = stream_recording(path)
@@ -584,6 +585,9 @@ def summary_from_recording(path: Path, scenario: Scenario) -> dict[str, Any]:
             msg = decode(m.data)
         except ProtocolError as exc:
             malformed[exc.reason] = malformed.get(exc.reason, 0) + 1
+            continue
+        if (why := misaddressed(m, msg)) is not None:
+            malformed[why] = malformed.get(why, 0) + 1  # the coordinator dropped it too
             continue
         if isinstance(msg, RobotState):
             poses.setdefault(msg.step, {}).setdefault(msg.robot_id, msg.pose)

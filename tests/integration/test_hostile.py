@@ -51,8 +51,12 @@ def test_hostile_messages_are_dropped_counted_recorded_and_do_not_corrupt_the_ru
                 for payload in payloads:
                     bus.publish(key, payload)
         summary = swarm.wait()
-    # The run was not corrupted: exactly the J sequence of an undisturbed run.
-    assert summary["J"] == simulate(load_scenario("convex").replace(iterations=iterations, seed=1)).J
+    # The run was not corrupted: exactly the J sequence of an undisturbed run, and the
+    # positions are each robot's own (r2's state on r1's key is not r2's pose).
+    sim = simulate(load_scenario("convex").replace(iterations=iterations, seed=1))
+    assert summary["J"] == sim.J
+    np.testing.assert_allclose(summary["positions"], sim.positions, rtol=0, atol=1e-9)
+    assert summary["malformed_recorded"].get("spoofed_key") == 1
     dropped = summary["dropped"]
     assert dropped.get("malformed:garbage") == 1
     assert dropped.get("malformed:schema_version") == 1
@@ -75,7 +79,7 @@ def test_hostile_messages_are_dropped_counted_recorded_and_do_not_corrupt_the_ru
 
 
 def test_forged_sources_list_typed_types_and_negative_clocks_do_not_end_the_run(swarm_run):
-    # From the outside, on keys a robot may use: a coordinator "error" and "done" on r1's
+    # From the outside, on keys a robot may use: a coordinator "error", "done" and "lost" on r1's
     # event key, a message whose type is a list, and a valid state with t_ns = -1.
     from transport.messages import Event
 
@@ -85,8 +89,8 @@ def test_forged_sources_list_typed_types_and_negative_clocks_do_not_end_the_run(
         swarm.wait_for_step(5)
         with ZenohBus(ZenohOptions(connect=[swarm.hub])) as bus:
             wait_for_roles(bus, run, ["coordinator", "recorder"], 30.0, who="test")
-            for kind in ("error", "done"):
-                forged = Event(kind=kind, source="coordinator", step=swarm.step + 1, detail="forged")
+            for kind in ("error", "done", "lost"):
+                forged = Event(kind=kind, source="coordinator", robot_id="r2", step=swarm.step + 1, detail="forged")
                 bus.publish(keys.event(run, "r1"), forged.to_msgpack())
             bus.publish(keys.event(run, "r2"), msgpack.packb({"type": ["event"], "v": 1}))
             bus.publish(keys.robot_state(run, "r3"), msgpack.packb({"type": ["robot_state"]}))
@@ -95,9 +99,10 @@ def test_forged_sources_list_typed_types_and_negative_clocks_do_not_end_the_run(
             bus.publish(keys.robot_state(run, "r4"), _state("r4", 0, t_ns=-1))
         summary = swarm.wait()
     assert summary["J"] == simulate(load_scenario("convex").replace(iterations=iterations, seed=1)).J
+    assert summary["faults"] == [] and summary["malformed_recorded"].get("spoofed_key") == 3  # the forged coordinator events
     rec = read_recording(swarm.mcap_path)  # whole, and with every message the attacker sent
     assert rec.complete
-    assert sum(1 for m in rec.messages if m.topic.endswith("/event/r1") and b"forged" in m.data) == 2
+    assert sum(1 for m in rec.messages if m.topic.endswith("/event/r1") and b"forged" in m.data) == 3
     assert any(m.topic.endswith("/robot/r4/state") and m.publish_time == m.log_time and b"\xff" in m.data for m in rec.messages)  # t_ns = -1, kept
 
 
