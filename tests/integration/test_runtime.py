@@ -85,6 +85,27 @@ def test_ctrl_c_stops_every_process(cli, tmp_path):
     wait_until(lambda: not any(pid_alive(p) for p in children), 10, "children to be gone")
 
 
+@pytest.mark.parametrize("delay", [0.0, 3.0])
+def test_sigterm_to_every_process_at_once_leaves_a_complete_recording(cli, tmp_path, delay):
+    # A shutdown by a supervisor (systemd, a container runtime): SIGTERM to the launcher and
+    # every child together; the launcher's own stop signal then races the recorder's.
+    proc = cli.start("run", "convex", "--iterations", "100000", "--out", str(tmp_path / "D"))
+    proc.wait_for_output("step 1/", 120)
+    time.sleep(delay)  # at the first step, and a few hundred steps on
+    children = [int(p) for p in subprocess.run(["pgrep", "-P", str(proc.pid)], capture_output=True, text=True).stdout.split()]
+    assert len(children) == 6
+    for pid in [proc.pid, *children]:
+        os.kill(pid, signal.SIGTERM)
+    proc.wait(60)
+    assert proc.returncode == 130 and "Traceback" not in proc.stderr, proc.stderr
+    wait_until(lambda: not any(pid_alive(p) for p in children), 15, "children to be gone")
+    from logs.reader import read_recording
+
+    rec = read_recording(tmp_path / "D" / "run.mcap")  # raises on any damaged record or CRC
+    assert rec.complete, "the recording has no summary and footer"
+    assert sum(1 for m in rec.messages if m.kind == "targets") > 0
+
+
 def test_a_coordinator_that_dies_is_resumed_and_nothing_survives_the_run_stopped_then(cli, tmp_path):
     # Dying coordinators are resumed (tests/integration/test_faults.py); here the run is then stopped.
     proc = cli.start("run", "convex", "--iterations", "100000", "--out", str(tmp_path / "D"))
