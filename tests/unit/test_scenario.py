@@ -11,8 +11,10 @@ from __future__ import annotations
 
 import json
 import os
+import resource
 import subprocess
 import sys
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -345,17 +347,31 @@ BAD = [
 ]
 
 
+ELAPSED: dict[str, float] = {}  # case id -> wall seconds its process took
+
+
+def _one_gib() -> None:
+    resource.setrlimit(resource.RLIMIT_DATA, (1 << 30, 1 << 30))
+
+
 @pytest.fixture(scope="module")
 def cli_runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, tuple[Path, subprocess.CompletedProcess[str]]]:
-    """Every BAD case run once, all processes started together."""
+    """Every BAD case run once, all processes started together, each within 1 GiB of data.
+
+    The limit is the issue's: a bad file must be refused before it costs memory (an
+    over-limit allocation fails with MemoryError, a traceback, and the test says so).
+    Each run's wall time goes to ``ELAPSED``.
+    """
     root = tmp_path_factory.mktemp("bad_scenarios")
     started: dict[str, tuple[Path, subprocess.Popen[str]]] = {}
     done: dict[str, tuple[Path, subprocess.CompletedProcess[str]]] = {}
+    began: dict[str, float] = {}
     width = max(2, os.cpu_count() or 2)  # more only thrashes the interpreters' start-up
 
     def reap(cid: str) -> None:
         path, proc = started[cid]
         out, err = proc.communicate(timeout=120)
+        ELAPSED[cid] = time.monotonic() - began[cid]
         done[cid] = (path, subprocess.CompletedProcess(proc.args, proc.returncode, out, err))
 
     try:
@@ -368,7 +384,11 @@ def cli_runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, tuple[Path, 
             argv = [sys.executable, "-m", "swarm", case.command, str(path), *case.args]
             if case.command == "sim":
                 argv += ["--out", str(root / f"{case.id}-out"), "--quiet"]
-            started[case.id] = (path, subprocess.Popen(argv, cwd=root, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True))
+            began[case.id] = time.monotonic()
+            started[case.id] = (
+                path,
+                subprocess.Popen(argv, cwd=root, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=_one_gib),
+            )
         for cid in started:
             if cid not in done:
                 reap(cid)
@@ -398,3 +418,4 @@ def test_bad_scenario_exits_2_naming_file_field_and_value(
     for text in case.expect:
         assert text.lower() in run.stderr.lower(), f"{text!r} not in:\n{run.stderr}"
     assert not (path.parent / f"{case.id}-out").exists()  # nothing written for a bad scenario
+    assert ELAPSED[case.id] < 10.0, f"refused only after {ELAPSED[case.id]:.1f} s"
