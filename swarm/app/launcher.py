@@ -163,6 +163,7 @@ class Launcher:
         self.inbox = Inbox()
         self.alive_robots: set[str] = set()
         self.resumed: list[dict[str, Any]] = []  # each coordinator death survived: step, cause
+        self._clean_exit: dict[int, float] = {}  # coordinator pid -> when it was first seen exited with 0
         self._coordinator_tokens = 0  # coordinator liveliness tokens seen appearing (live)
         self._coordinator_events = 0  # len(self.events) when the newest coordinator started
 
@@ -361,6 +362,38 @@ class Launcher:
             child.joins_after = len(self.events)
         return child
 
+    def _done_unheard(self) -> Event | None:
+        """The coordinator's "done", read from the recording, when it exited cleanly but its
+        event never reached us (the launcher was stopped, SIGSTOP, while it was said).
+
+        None while the coordinator runs, and for 2 s after it exited (the event may still
+        be on its way). A clean exit with no final step recorded 10 s later is an abort,
+        not a wait of the whole run's budget (hours).
+        """
+        coordinators = [c for c in self.children if c.role == "coordinator"]
+        c = coordinators[-1] if coordinators else None
+        if c is None or c.proc is None or c.proc.poll() != 0:
+            return None
+        now = time.monotonic()
+        exited = self._clean_exit.setdefault(c.pid, now)
+        if now - exited < 2.0:
+            return None
+        from logs.reader import stream_recording
+        from logs.replay import progress_of
+
+        try:
+            progress = progress_of(stream_recording(self.mcap_path))  # flushed by now: twice the recorder's half second
+        except LogError:
+            return None
+        if not progress.final:
+            if now - exited < 10.0:
+                return None  # the recorder may lag under load: its last chunks are on their way
+            raise LaunchError(f"the coordinator (pid {c.pid}) exited (status 0) before the run's final step: the recording stops at step {progress.next_step}")
+        self.warn(f"the coordinator (pid {c.pid}) finished, but its 'done' never reached swarm run; the recording has the final step {progress.next_step - 1}")
+        ev = Event(kind="done", source="coordinator", step=progress.next_step - 1, detail="read from the recording")
+        self.events.append(ev)
+        return ev
+
     def _run_over(self) -> bool:
         return any(ev.kind == "done" and ev.source == "coordinator" for ev in self.events)
 
@@ -394,12 +427,17 @@ class Launcher:
             return msg
         return None
 
-    def _wait_event(self, want: Callable[[Event], bool], what: str, timeout: float | None = None) -> Event:
+    def _wait_event(
+        self, want: Callable[[Event], bool], what: str, timeout: float | None = None, unheard: Callable[[], Event | None] | None = None
+    ) -> Event:
+        """The first event ``want`` accepts; ``unheard`` may supply one the bus did not bring."""
         start = time.monotonic()
         deadline = start + (timeout or self.startup_timeout)
         next_say = start + 5.0
         while True:
             self._check_children()
+            if unheard is not None and (ev := unheard()) is not None and want(ev):
+                return ev
             item = self.inbox.get(min(0.2, deadline - time.monotonic()))
             if self.progress is not None and time.monotonic() >= next_say and self.last_step < 0:
                 # Start-up is never silent: say what is awaited and who is there already.
@@ -422,7 +460,7 @@ class Launcher:
         t0 = time.perf_counter()
         budget = self.step_timeout * (self.scenario.optimizer.iterations + 2)
         try:
-            self._wait_event(lambda ev: ev.kind == "done" and ev.source == "coordinator", "the coordinator to finish", timeout=budget)
+            self._wait_event(lambda ev: ev.kind == "done" and ev.source == "coordinator", "the coordinator to finish", timeout=budget, unheard=self._done_unheard)
         except LaunchError as exc:
             self.stop()  # the recorder finishes the file on SIGINT
             self._write_summary(self._aborted_summary(str(exc), loop_s=time.perf_counter() - t0))

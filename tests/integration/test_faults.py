@@ -6,6 +6,8 @@ import time
 import pytest
 
 from logs.replay import parse_run
+from swarm.app.sim import simulate
+from swarm.domain.scenario import load_scenario
 
 from _procs import pid_alive, swarm_children_of, wait_until
 
@@ -259,3 +261,25 @@ def test_a_coordinator_that_keeps_dying_is_resumed_a_bounded_number_of_times_the
     # Every process the launcher started is gone: robots, recorder, every coordinator.
     assert children >= set(killed)
     wait_until(lambda: not any(pid_alive(p) for p in children), 10, "every child to be reaped")
+
+
+def test_a_done_the_launcher_never_heard_is_read_from_the_recording(swarm_run, monkeypatch):
+    # A launcher stopped (SIGSTOP) while the coordinator said "done" used to wait out the
+    # whole run's budget (hours) after every child had exited. Here the event is lost.
+    from swarm.app.launcher import Launcher
+
+    handle = Launcher._handle
+
+    def deaf(self, item):
+        ev = handle(self, item)
+        return None if ev is not None and ev.kind == "done" and ev.source == "coordinator" else ev
+
+    monkeypatch.setattr(Launcher, "_handle", deaf)
+    iterations = 40
+    with swarm_run("convex", iterations=iterations, seed=1, step_timeout=600) as swarm:
+        t0 = time.monotonic()
+        summary = swarm.wait()
+        took = time.monotonic() - t0
+    assert took < 120, took  # not the budget of 600 s x 42 steps
+    assert summary["J"] == simulate(load_scenario("convex").replace(iterations=iterations, seed=1)).J
+    assert all(p["exit"] == 0 for p in summary["processes"])
