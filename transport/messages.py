@@ -41,7 +41,6 @@ MAX_POLYGON_VERTICES = 20_000
 MAX_ROBOTS = 1024
 MAX_ID_CHARS = 64
 MAX_COORD = 1e6  # metres; anything larger is nonsense or an attack
-MAX_J = 10.0  # J is a fraction of the free area; noise moves it a little past 1, never this far
 EVENT_KINDS = ("ready", "lost", "stale", "joined", "team", "waiting", "done", "error")
 
 
@@ -217,8 +216,8 @@ class Targets:
         J = _field(obj, "J", (float, int))
         if not math.isfinite(J):
             raise ProtocolError("non_finite", f"field 'J': {J!r}")
-        if not 0.0 <= J <= MAX_J:
-            raise ProtocolError("out_of_range", f"field 'J': {J!r} outside [0, {MAX_J:g}] (a fraction of the area)")
+        if J < 0.0:
+            raise ProtocolError("out_of_range", f"field 'J': {J!r} is negative (a fraction of the area)")
         return cls(
             step=_step(obj),
             robot_ids=ids,

@@ -120,7 +120,6 @@ REJECT: list[tuple[str, Decoder, bytes, str]] = [
     ("inf_polygon", RobotState.from_msgpack, _edit(STATE, polygon=[0.0, 0.0, 1.0, 0.0, INF, 1.0]), "non_finite"),
     ("minus_inf_target", Targets.from_msgpack, _edit(TARGETS, targets=[0.0, 0.0, -INF, 0.0, 1.0, 1.0]), "non_finite"),
     ("nan_J", Targets.from_msgpack, _edit(TARGETS, J=NAN), "non_finite"),
-    ("huge_J", Targets.from_msgpack, _edit(TARGETS, J=1e308), "out_of_range"),
     ("negative_J", Targets.from_msgpack, _edit(TARGETS, J=-0.5), "out_of_range"),
     # Finite but absurd coordinates.
     ("huge_pose", RobotState.from_msgpack, _edit(STATE, pose=[1e7, 0.0]), "out_of_range"),
