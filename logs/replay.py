@@ -80,19 +80,27 @@ def misaddressed(m: Recorded, msg: object) -> str | None:
     return None if ok else "spoofed_key"
 
 
+def decode_recorded(m: Recorded, malformed: Counter[str]) -> RobotState | Targets | Event | None:
+    """The message of a recorded state, targets or event record; None for anything else,
+    and for what fails to decode or is on a key that may not carry it (counted in
+    ``malformed`` by reason)."""
+    if m.kind in ("liveliness", "raw"):
+        return None
+    try:
+        msg = decode(m.data)
+    except ProtocolError as exc:
+        malformed[exc.reason] += 1
+        return None
+    if (why := misaddressed(m, msg)) is not None:
+        malformed[why] += 1
+        return None
+    return msg
+
+
 def parse_run(rec: Recording | RecordingStream) -> RunLog:
     log = RunLog()
     for m in rec:
-        if m.kind in ("liveliness", "raw"):
-            continue
-        try:
-            msg = decode(m.data)
-        except ProtocolError as exc:
-            log.malformed[exc.reason] += 1
-            continue
-        if (why := misaddressed(m, msg)) is not None:
-            log.malformed[why] += 1
-            continue
+        msg = decode_recorded(m, log.malformed)
         if isinstance(msg, RobotState):
             step = log.states.setdefault(msg.step, {})
             if msg.robot_id in step:
@@ -216,16 +224,7 @@ class _Tally:
         c = self.per_topic.setdefault(m.topic, {"count": 0, "type": m.kind, "first": m.log_time, "last": m.log_time})
         c["count"] += 1
         c["last"] = m.log_time
-        if m.kind in ("liveliness", "raw"):
-            return
-        try:
-            msg = decode(m.data)
-        except ProtocolError as exc:
-            self.malformed[exc.reason] += 1
-            return
-        if (why := misaddressed(m, msg)) is not None:
-            self.malformed[why] += 1
-            return
+        msg = decode_recorded(m, self.malformed)
         if isinstance(msg, RobotState):
             step = self.poses.setdefault(msg.step, {})
             if msg.robot_id in step:

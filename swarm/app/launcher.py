@@ -24,6 +24,7 @@ import socket
 import subprocess
 import sys
 import time
+from collections import Counter
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -604,7 +605,7 @@ def summary_from_recording(path: Path, scenario: Scenario) -> dict[str, Any]:
     per step, what the summary keeps (J and the poses), never the messages.
     """
     from logs.reader import stream_recording
-    from logs.replay import misaddressed
+    from logs.replay import decode_recorded
     from swarm.app.sim import run_summary, true_coverage
 
     rec = stream_recording(path)
@@ -614,19 +615,10 @@ def summary_from_recording(path: Path, scenario: Scenario) -> dict[str, Any]:
     counts: dict[str, int] = {}
     dropped: dict[str, int] = {}
     faults: list[dict[str, Any]] = []
-    malformed: dict[str, int] = {}
+    malformed: Counter[str] = Counter()
     for m in rec:
         counts[m.kind] = counts.get(m.kind, 0) + 1
-        if m.kind in ("liveliness", "raw"):
-            continue
-        try:
-            msg = decode(m.data)
-        except ProtocolError as exc:
-            malformed[exc.reason] = malformed.get(exc.reason, 0) + 1
-            continue
-        if (why := misaddressed(m, msg)) is not None:
-            malformed[why] = malformed.get(why, 0) + 1  # the coordinator dropped it too
-            continue
+        msg = decode_recorded(m, malformed)  # what the coordinator dropped as misaddressed is dropped here too
         if isinstance(msg, RobotState):
             poses.setdefault(msg.step, {}).setdefault(msg.robot_id, msg.pose)
         elif isinstance(msg, Targets):
@@ -648,7 +640,7 @@ def summary_from_recording(path: Path, scenario: Scenario) -> dict[str, Any]:
         **run_summary(scenario, J=J_list, J_true=J_true, positions=positions),
         "messages": counts,
         "dropped": dropped,  # by the coordinator, by reason
-        "malformed_recorded": malformed,  # undecodable messages in the recording, by reason
+        "malformed_recorded": dict(malformed),  # undecodable messages in the recording, by reason
         "faults": faults,
         "recording_complete": rec.complete,
     }
