@@ -50,6 +50,7 @@ def _main(argv: list[str] | None) -> int:
     m.add_argument("--flood-iterations", type=int, default=1500, help="steps of the flooded run (default 1500)")
     m.add_argument("--out", default=LOCAL, help=f"output directory (default {LOCAL}; --out bench/results refreshes the committed results)")
     args = parser.parse_args(argv)
+    command = " ".join(["python -m bench", *(sys.argv[1:] if argv is None else argv)])  # as written into the results
     if args.which == "memory":
         from bench.memory import run as memory
 
@@ -61,7 +62,7 @@ def _main(argv: list[str] | None) -> int:
             flood_states=args.flood,
             flood_iterations=args.flood_iterations,
             out=args.out,
-            command=" ".join(["python -m bench", *(sys.argv[1:] if argv is None else argv)]),
+            command=command,
         )
     elif args.which == "runtime":
         from bench.runtime import run
@@ -73,12 +74,11 @@ def _main(argv: list[str] | None) -> int:
             startup_timeout=args.startup_timeout,
             keep=args.keep,
             out=args.out,
-            command=" ".join(["python -m bench", *(sys.argv[1:] if argv is None else argv)]),
+            command=command,
         )
     elif args.which == "quality":
         from bench import quality
 
-        command = " ".join(["python -m bench", *(sys.argv[1:] if argv is None else argv)])
         chosen: dict[str, object] = {}
         if args.environments:
             chosen["scenarios"] = envs = [e for e in args.environments.split(",") if e]
