@@ -41,6 +41,19 @@ arrived, and every 16 steps while nothing changes):
    and after its first wall cell; unknown cells are transparent). Lattice
    masks are cached and dropped only when a newly blocking cell was visible
    from them.
+2'. The sweep, first: the whole team explores, then it is placed. Each robot
+   goes where it newly sees the most live unknown space per metre of travel:
+   stand point c is worth U(c) / (d_i(c) + r_i), U the live unknown cells c's
+   view covers (a cell a robot chosen before will see counts 1/4), d_i the
+   geodesic travel. Robots are chosen best pair first, so the team spreads
+   over the frontiers; a robot keeps its stand point while it is still the
+   best, goes on when it gets there, and holds if no stand point would show
+   it 0.5% of A that nobody has seen. The sweep ends when less than 1% of A is
+   unseen or less than 3% of A is live, when it saw less than 2% of A more
+   in 24 steps, when no robot has a stand point worth going to, or at 30% of
+   the mission (``sweep_budget``), whichever comes first. There is no
+   refinement during the sweep. Placement (below) takes over from there,
+   frontier exploration (5.) included for what is left.
 3. Placement: maximise
    J_hat(x) = sum_c v_c [c in U_i V(x_i, r_i)] (cells of h^2; wall cells
    count 1/2), from four starts: greedy (largest range first, each robot at
@@ -360,6 +373,17 @@ class Explorer:
         # min(its area, the free area not yet seen) of at least this fraction of A gets a robot.
         self.explore_min = 0.02
         self.explore_budget = 0.4  # frontier journeys end within this fraction of the mission: then the team is placed
+        # The sweep (see _sweep): every robot explores until little is left to see, at most
+        # this fraction of the mission; then the team is placed.
+        self.sweep_budget = 0.3
+        self.sweep_min = 0.005  # fraction of A a stand point must newly see to be worth going to
+        self.sweep_left = 0.03  # the sweep is over once the live unknown space is less than this fraction of A
+        self.sweep_window = 24  # steps over which the sweep must have seen sweep_rate * A more to go on
+        self.sweep_rate = 0.02
+        self._seen_log: list[tuple[int, float]] = []
+        self.sweep_share = 0.25  # what a cell another robot will see is still worth to the next (it may not)
+        self._sweeping = True
+        self._holding = np.zeros(len(self.ids), dtype=bool)  # sweeping robots with no frontier worth going to
         self._live: np.ndarray | None = None
         self._exploring: dict[int, np.ndarray] = {}  # robot index -> the frontier point it heads for
         self._visited: list[np.ndarray] = []  # frontier points reached
@@ -420,7 +444,7 @@ class Explorer:
             self._plan_cells = self._cells()
             if before is None or self.targets is None or not np.array_equal(before, self.targets):
                 self._base, self._trial = None, None
-        if self.refine:
+        if self.refine and not self._sweeping:
             trial = self._refine(step, x, feasible)
             if trial is not None:
                 return trial
@@ -481,6 +505,10 @@ class Explorer:
         since = step - self._plan_step
         if self._continue and since >= 2:
             return True  # an explorer reached its frontier point: on to the next
+        if self._sweeping and self.targets is not None and since >= 2:
+            there = np.hypot(*(self.targets - self._x).T) <= 2.0 * self.max_step
+            if np.any(there & ~self._holding):
+                return True  # a sweeping robot reached its stand point: on to the next
         if since < self.replan:
             return False
         if self.targets is not None and not self._arrived and np.all(np.hypot(*(self.targets - self._x).T) <= self.max_step):
@@ -596,6 +624,29 @@ class Explorer:
         masks = {}
         for r, rays in self._rays.items():
             masks[r] = np.concatenate([self._cell_masks(r, block, lattice), rays.masks(m, block, extra)])
+        # Geodesic travel from each robot; a robot off the traversable set (packed against a
+        # wall or another robot, or in noise) starts from the nearest traversable cell.
+        free_cells = np.argwhere(trav)
+        reach = []
+        for p, iy, ix in zip(x, *m.cell(x)[:2]):
+            if trav[iy, ix]:
+                reach.append(_geodesic(trav, (int(iy), int(ix))) * m.h)
+                continue
+            near = free_cells[np.argmin(np.hypot(m.yc[free_cells[:, 0]] - p[1], m.xc[free_cells[:, 1]] - p[0]))]
+            hop = float(np.hypot(m.yc[near[0]] - p[1], m.xc[near[1]] - p[0]))
+            reach.append(_geodesic(trav, (int(near[0]), int(near[1]))) * m.h + hop)
+        if self._sweeping:
+            sweep = self._sweep(x, step, cand, masks, reach, block)
+            if sweep is not None:
+                self.targets = sweep
+                for i, t in enumerate(sweep):
+                    ty, tx, _ = m.cell(t[None])
+                    self._fields[i] = _geodesic(trav, (int(ty[0]), int(tx[0])))
+                self._best_d = np.full(len(x), np.inf)
+                self._arrived = False
+                return
+            self._sweeping = False  # little left to see, or out of time: place the team
+            self._holding[:] = False
         sep = separation + 0.05
         # Starts: greedy, and (to keep robots on their side when a mirror placement is
         # as good) the old targets and the current positions.
@@ -616,17 +667,6 @@ class Explorer:
         # Choose between the new plan, the current targets and the best configuration measured
         # by the coverage they give summed over the rest of the mission, travel included.
         known = np.where(m.seen & ~m.wall, 1.0, np.where(m.wall, self.wall_value, 0.0)).reshape(-1).astype(np.float32)
-        # Geodesic travel from each robot; a robot off the traversable set (packed against a
-        # wall or another robot, or in noise) starts from the nearest traversable cell.
-        free_cells = np.argwhere(trav)
-        reach = []
-        for p, iy, ix in zip(x, *m.cell(x)[:2]):
-            if trav[iy, ix]:
-                reach.append(_geodesic(trav, (int(iy), int(ix))) * m.h)
-                continue
-            near = free_cells[np.argmin(np.hypot(m.yc[free_cells[:, 0]] - p[1], m.xc[free_cells[:, 1]] - p[0]))]
-            hop = float(np.hypot(m.yc[near[0]] - p[1], m.xc[near[1]] - p[0]))
-            reach.append(_geodesic(trav, (int(near[0]), int(near[1]))) * m.h + hop)
         left = max(1, self.horizon - step)
         now = self._score_of(x, list(range(len(x))), known, block)
 
@@ -691,6 +731,75 @@ class Explorer:
             ty, tx, _ = m.cell(t[None])
             self._fields[i] = _geodesic(trav, (int(ty[0]), int(tx[0])))
             self._arrived = False
+
+    def _sweep(self, x: np.ndarray, step: int, cand: np.ndarray, masks: dict[float, np.ndarray], reach: list[np.ndarray], block: np.ndarray) -> np.ndarray | None:
+        """Targets of the exploration sweep, or None once it is over.
+
+        While more than ``explore_until`` of the free area is unseen, and for at
+        most the first ``sweep_budget`` of the mission, every robot goes where it
+        newly sees the most live unknown space per metre of travel: a stand point
+        c (a lattice candidate, or the robot's current target, kept if still
+        worth it) is worth U(c) / (d_i(c) + r_i), with U the live unknown cells
+        its learned view covers that no robot chosen before covers, d_i the
+        geodesic travel. Robots are chosen greedily, best pair first, so the
+        team spreads over the frontiers. A robot with no stand point worth
+        ``sweep_min`` * A holds; when none has one the sweep is over.
+        """
+        m = self.map
+        A = self.mission.free_area
+        if self._live is None or step >= self.sweep_budget * self.horizon or A - m.seen_area <= self.explore_until * A:
+            return None
+        if np.count_nonzero(self._live) * m.h * m.h < self.sweep_left * A:
+            return None
+        self._seen_log.append((step, m.seen_area))
+        past = [a for s_, a in self._seen_log if s_ <= step - self.sweep_window]
+        if past and m.seen_area - past[-1] < self.sweep_rate * A:
+            return None  # the sweep has stopped paying: little new seen lately
+        unclaimed = self._live.reshape(-1).astype(np.float32)
+        need = self.sweep_min * A / (m.h * m.h)
+        cy, cx, _ = m.cell(cand)
+        M = len(x)
+        # The current targets, each a candidate of its own robot only.
+        own: dict[int, tuple[np.ndarray, np.ndarray, float]] = {}
+        if self.targets is not None:
+            ty, tx, tok = m.cell(self.targets)
+            for i in range(M):
+                if not self._holding[i] and tok[i] and np.hypot(*(self.targets[i] - x[i])) > 2.0 * self.max_step:
+                    mk = self._rays[float(self.ranges[i])].masks(m, block, self.targets[i][None])[0]
+                    own[i] = (self.targets[i].copy(), mk, float(reach[i][ty[i], tx[i]]))
+        fm = {r: mk.astype(np.float32) for r, mk in masks.items()}
+        out = x.copy()
+        holding = np.ones(M, dtype=bool)
+        free = list(range(M))
+        live = unclaimed.copy()
+        raw = {r: f @ live for r, f in fm.items()}  # live cells seen, claimed or not: what makes a stand point worth going to
+        while free:
+            gains = {r: f @ unclaimed for r, f in fm.items()}
+            best: tuple[float, int, np.ndarray, np.ndarray] | None = None
+            for i in free:
+                r = float(self.ranges[i])
+                U = gains[r]
+                d = reach[i][cy, cx]
+                score = np.where((raw[r] >= need) & np.isfinite(d), U / (d + r), -np.inf)
+                k = int(np.argmax(score))
+                pick = (float(score[k]), i, cand[k], masks[r][k])
+                if i in own:
+                    t, mk, dt = own[i]
+                    u = float(unclaimed[mk].sum())
+                    if float(live[mk].sum()) >= need and np.isfinite(dt) and u / (dt + r) >= pick[0]:
+                        pick = (u / (dt + r), i, t, mk)
+                if np.isfinite(pick[0]) and (best is None or pick[0] > best[0]):
+                    best = pick
+            if best is None:
+                break
+            _, i, t, mk = best
+            out[i], holding[i] = t, False
+            unclaimed[mk] *= self.sweep_share
+            free.remove(i)
+        if holding.all():
+            return None
+        self._holding = holding
+        return out
 
     def _explorers(self, x: np.ndarray, trav: np.ndarray, reach: list[np.ndarray], left: int, robots: set[int], seen_by: np.ndarray | None = None) -> dict[int, np.ndarray]:
         """Robots sent to the frontier: robot index -> the point it heads for.

@@ -262,3 +262,31 @@ def test_placement_restarts_never_lose_to_the_plain_greedy() -> None:
         alone = opt._search(cand, masks, fm, values, sep, [g])
         assert opt._covered(alone[1], values) <= opt._covered(best[1], values) + 1e-3
     assert np.min(np.hypot(*(best[0][:, None, :] - best[0][None, :, :]).transpose(2, 0, 1)) + np.eye(len(x)) * 99) >= sep - 1e-9
+
+
+def _two_doors() -> tuple[Explorer, np.ndarray]:
+    """The corridor of ``_corridor`` with a door at each end; two robots in the middle, the west door nearer."""
+    opt, _ = _corridor(door=(2.0, 3.5))
+    m = opt.map
+    X, Y = np.meshgrid(m.xc, m.yc)
+    east = (X > 16.5) & (X < 18.0) & (Y >= 3.0) & (Y < 3.2)
+    m.wall[east] = False
+    m.wall_hits[east] = 0
+    return opt, np.array([[9.0, 2.0], [9.6, 2.0]])
+
+
+def test_the_sweep_sends_the_team_through_both_doors_not_both_through_the_nearer() -> None:
+    opt, x = _two_doors()
+    opt._plan(x, opt.mission.separation, step=0)
+    assert opt._sweeping and not opt._holding.any()
+    assert opt.targets is not None
+    assert sorted(bool(t[0] < 9.3) for t in opt.targets) == [False, True]  # one each way
+    assert all(1.0 < t[1] < 3.0 for t in opt.targets)  # in the corridor, by a door
+    assert min(abs(t[0] - 2.75) for t in opt.targets) < 2.5 and min(abs(t[0] - 17.25) for t in opt.targets) < 2.5
+
+
+def test_the_sweep_ends_at_its_budget_and_the_team_is_placed() -> None:
+    opt, x = _two_doors()
+    opt._plan(x, opt.mission.separation, step=int(opt.sweep_budget * opt.horizon))
+    assert not opt._sweeping
+    assert opt.targets is not None and opt.targets.shape == x.shape
