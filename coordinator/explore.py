@@ -50,8 +50,10 @@ arrived, and every 16 steps while nothing changes):
    best, goes on when it gets there, and holds if no stand point would show
    it 0.5% of A that nobody has seen. The sweep ends when less than 1% of A is
    unseen or less than 3% of A is live, when it saw less than 2% of A more
-   in 24 steps, when no robot has a stand point worth going to, or at 30% of
-   the mission (``sweep_budget``), whichever comes first. There is no
+   in 24 steps, when no robot has a stand point worth going to, once (from
+   10% of the mission on) the team could not reach the placement the learned
+   map gives now (greedy, below) before 44% of the mission (``sweep_arrive``),
+   or at 30% of the mission (``sweep_budget``), whichever comes first. There is no
    refinement during the sweep. Placement (below) takes over from there,
    frontier exploration (5.) included for what is left.
 3. Placement: maximise
@@ -78,7 +80,9 @@ arrived, and every 16 steps while nothing changes):
    before the end is not started, and a plan that did not pay off is undone.
    The choice replaces the old targets only if higher by 1% (no thrashing);
    robots of equal range are then matched to targets by pairwise swaps that
-   shorten the summed path.
+   shorten the summed path, and robots of different ranges swap when that
+   shortens the longest journey at a cost of at most 0.5% of the placement's
+   value.
 5. Frontier exploration: the placement sees only a range past the frontier,
    so a corridor leading to unseen rooms is worth little to it. Each
    4-connected component of live unknown cells worth min(its area, A -
@@ -368,6 +372,7 @@ class Explorer:
         self.w = 1.0
         self.travel_cost = 4e-4  # J given up per metre of travel, when choosing between placements
         self.wall_value = 0.5  # a wall cell is about half free space
+        self.swap_loss = 0.005  # fraction of a placement's value a swap between ranges may give up for shorter journeys
         self.restarts = 6  # randomised greedy restarts of the placement search per plan
         # Frontier exploration (see _explorers): a component of live unknown space worth
         # min(its area, the free area not yet seen) of at least this fraction of A gets a robot.
@@ -376,6 +381,7 @@ class Explorer:
         # The sweep (see _sweep): every robot explores until little is left to see, at most
         # this fraction of the mission; then the team is placed.
         self.sweep_budget = 0.3
+        self.sweep_arrive = 0.44  # the sweep ends when the team could not be placed by this fraction of the mission after it
         self.sweep_min = 0.005  # fraction of A a stand point must newly see to be worth going to
         self.sweep_left = 0.03  # the sweep is over once the live unknown space is less than this fraction of A
         self.sweep_window = 24  # steps over which the sweep must have seen sweep_rate * A more to go on
@@ -635,6 +641,17 @@ class Explorer:
             near = free_cells[np.argmin(np.hypot(m.yc[free_cells[:, 0]] - p[1], m.xc[free_cells[:, 1]] - p[0]))]
             hop = float(np.hypot(m.yc[near[0]] - p[1], m.xc[near[1]] - p[0]))
             reach.append(_geodesic(trav, (int(near[0]), int(near[1]))) * m.h + hop)
+        if self._sweeping and step >= 0.1 * self.horizon:
+            # Over once the journey to where the team would be placed now would end after
+            # ``sweep_arrive`` of the mission.
+            sep0 = separation + 0.05
+            t = self._place(cand, masks, values, block, trav, sep0, [None])[0]
+            ty, tx, _ = m.cell(t)
+            d = np.array([[reach[i][ty[j], tx[j]] for j in range(len(t))] for i in range(len(x))])
+            same = self.ranges[:, None] == self.ranges[None, :]
+            di = np.array([np.min(np.where(same[:, j], d[:, j], np.inf)) for j in range(len(t))])
+            if np.all(np.isfinite(di)) and step + float(np.max(di)) / self.max_step >= self.sweep_arrive * self.horizon:
+                self._sweeping = False
         if self._sweeping:
             sweep = self._sweep(x, step, cand, masks, reach, block)
             if sweep is not None:
@@ -706,7 +723,7 @@ class Explorer:
             chosen = self.targets
         if chosen is not self.targets:
             self._arrived = False
-        self.targets = self._assign(x, np.array(chosen, dtype=float), trav)
+        self.targets = self._assign(x, np.array(chosen, dtype=float), trav, values, block)
         # Once the team stands where the placement wants it (which explores only as far as a
         # range past the frontier), robots go on to the frontier; one that reached its frontier
         # point goes on from there at once.
@@ -1013,8 +1030,15 @@ class Explorer:
                     x[i], mk[i] = trial[ok][k], tm[k]
         return x, mk
 
-    def _assign(self, x: np.ndarray, targets: np.ndarray, trav: np.ndarray) -> np.ndarray:
-        """Permute targets among robots of equal range to shorten the summed path; compute navigation fields."""
+    def _assign(self, x: np.ndarray, targets: np.ndarray, trav: np.ndarray, values: np.ndarray | None = None, block: np.ndarray | None = None) -> np.ndarray:
+        """Permute targets among robots to shorten the journeys; compute navigation fields.
+
+        Robots of equal range swap whenever that shortens the summed path. With
+        ``values`` and ``block``, robots of different ranges swap too when that
+        shortens the longest journey and costs at most ``swap_loss`` of the
+        placement's value (the team's coverage rises only as its last robot
+        arrives).
+        """
         m = self.map
         M = len(self.ids)
         ty, tx, _ = m.cell(targets)
@@ -1034,10 +1058,47 @@ class Explorer:
                     if swap < now - 1e-9:
                         perm[a], perm[b] = perm[b], perm[a]
                         improved = True
+        if values is not None and block is not None and len(set(self.ranges.tolist())) > 1:
+            perm = self._swap_ranges(targets, cost, perm, values, block)
         self._fields = [fields[perm[i]] for i in range(M)]
         self._best_d = np.full(M, np.inf)
         # The stall counters survive re-plans (a plan every 8 steps must not hide a stuck robot).
         return targets[perm].copy()
+
+    def _swap_ranges(self, targets: np.ndarray, cost: np.ndarray, perm: np.ndarray, values: np.ndarray, block: np.ndarray) -> np.ndarray:
+        """Pairwise swaps between robots of different ranges that shorten the longest journey
+        (then the summed path) while the placement keeps all but ``swap_loss`` of its value."""
+        M = len(perm)
+        rays = {float(r): self._rays[float(r)] for r in self.ranges}
+
+        def masks(p: np.ndarray) -> list[np.ndarray]:
+            return [rays[float(self.ranges[i])].masks(self.map, block, targets[p[i]][None])[0] for i in range(M)]
+
+        mk = masks(perm)
+        floor = (1.0 - self.swap_loss) * self._covered(mk, values)
+        for _ in range(M):
+            span = cost[np.arange(M), perm]
+            worst, total = float(np.max(span)), float(np.sum(span))
+            best: tuple[float, float, np.ndarray, list[np.ndarray]] | None = None
+            for a in range(M):
+                for b in range(a + 1, M):
+                    if self.ranges[a] == self.ranges[b]:
+                        continue
+                    q = perm.copy()
+                    q[a], q[b] = perm[b], perm[a]
+                    s = cost[np.arange(M), q]
+                    key = (float(np.max(s)), float(np.sum(s)))
+                    if key >= (worst - 1e-9, total - 1e-9) or (best is not None and key >= best[:2]):
+                        continue
+                    trial = list(mk)
+                    trial[a] = rays[float(self.ranges[a])].masks(self.map, block, targets[q[a]][None])[0]
+                    trial[b] = rays[float(self.ranges[b])].masks(self.map, block, targets[q[b]][None])[0]
+                    if self._covered(trial, values) >= floor:
+                        best = (key[0], key[1], q, trial)
+            if best is None:
+                break
+            perm, mk = best[2], best[3]
+        return perm
 
     # --- motion -------------------------------------------------------------------------
 

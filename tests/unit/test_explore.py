@@ -290,3 +290,32 @@ def test_the_sweep_ends_at_its_budget_and_the_team_is_placed() -> None:
     opt._plan(x, opt.mission.separation, step=int(opt.sweep_budget * opt.horizon))
     assert not opt._sweeping
     assert opt.targets is not None and opt.targets.shape == x.shape
+
+
+def _crossed() -> tuple[Explorer, np.ndarray, np.ndarray, np.ndarray]:
+    """Two robots of different ranges in open, seen space, each given the target by the other."""
+    sc = load_scenario("convex")
+    robots = (dataclasses.replace(sc.robots[0], range=2.0), dataclasses.replace(sc.robots[1], range=2.5))
+    mission = Mission(name="open", seed=1, robots=robots, optimizer=sc.optimizer, radius=0.3, free_area=400.0, bounds=(0.0, 0.0, 20.0, 20.0))
+    opt = Explorer(mission)
+    opt.map.seen[:] = True
+    x = np.array([[4.0, 4.0], [16.0, 16.0]])
+    targets = np.array([[15.0, 15.0], [5.0, 5.0]])
+    return opt, x, targets, opt._traversable(x)
+
+
+def test_robots_of_different_ranges_swap_targets_when_that_costs_no_coverage() -> None:
+    opt, x, targets, trav = _crossed()
+    values = np.ones(opt.map.nx * opt.map.ny, dtype=np.float32)
+    out = opt._assign(x, targets, trav, values, opt.map.wall)
+    assert np.array_equal(out, targets[::-1])  # each to the target near it
+    assert np.array_equal(opt._assign(x, targets, trav), targets)  # without values: equal ranges only
+
+
+def test_robots_of_different_ranges_keep_targets_that_only_the_longer_range_covers() -> None:
+    opt, x, targets, trav = _crossed()
+    m = opt.map
+    d = np.hypot(m.xc[None, :] - 5.0, m.yc[:, None] - 5.0)
+    values = ((d > 2.1) & (d < 2.4)).reshape(-1).astype(np.float32)  # a ring only the 2.5 m robot sees from (5, 5)
+    out = opt._assign(x, targets, trav, values, m.wall)
+    assert np.array_equal(out, targets)
