@@ -58,7 +58,7 @@ __all__ = [
 
 METHODS = ("explore", "cao", "hybrid", "spsa")
 NOISE = {"noiseless": SensorSettings(0.0, 0.0), "noisy": SensorSettings(0.05, 0.05)}  # pose, range std, metres
-SEEDS = (1, 2)  # two run seeds per environment: 29 environments x 2 noises x 4 methods x 2 = 464 runs of 500 steps, about 50 min on 2 cores
+SEEDS = (1, 2)  # two run seeds per environment: 29 environments x 2 noises x 4 methods x 2 = 464 runs of 500 steps, about 40 min on 2 cores
 ITERATIONS = 500
 ORACLE: dict[str, Any] = {"restarts": 6, "points": 700}
 #: ``run`` keywords for ``--quick``.

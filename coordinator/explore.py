@@ -644,8 +644,7 @@ class Explorer:
         if self._sweeping and step >= 0.1 * self.horizon:
             # Over once the journey to where the team would be placed now would end after
             # ``sweep_arrive`` of the mission.
-            sep0 = separation + 0.05
-            t = self._place(cand, masks, values, block, trav, sep0, [None])[0]
+            t = self._place(cand, masks, values, block, trav, separation + 0.05, [None])[0]
             ty, tx, _ = m.cell(t)
             d = np.array([[reach[i][ty[j], tx[j]] for j in range(len(t))] for i in range(len(x))])
             same = self.ranges[:, None] == self.ranges[None, :]
@@ -752,15 +751,15 @@ class Explorer:
     def _sweep(self, x: np.ndarray, step: int, cand: np.ndarray, masks: dict[float, np.ndarray], reach: list[np.ndarray], block: np.ndarray) -> np.ndarray | None:
         """Targets of the exploration sweep, or None once it is over.
 
-        While more than ``explore_until`` of the free area is unseen, and for at
-        most the first ``sweep_budget`` of the mission, every robot goes where it
-        newly sees the most live unknown space per metre of travel: a stand point
-        c (a lattice candidate, or the robot's current target, kept if still
-        worth it) is worth U(c) / (d_i(c) + r_i), with U the live unknown cells
-        its learned view covers that no robot chosen before covers, d_i the
-        geodesic travel. Robots are chosen greedily, best pair first, so the
-        team spreads over the frontiers. A robot with no stand point worth
-        ``sweep_min`` * A holds; when none has one the sweep is over.
+        Every robot goes where it newly sees the most live unknown space per
+        metre of travel: a stand point c (a lattice candidate, or the robot's
+        current target, kept if still worth it) is worth U(c) / (d_i(c) + r_i),
+        with U the live unknown cells its learned view covers (a cell a robot
+        chosen before covers counts ``sweep_share``), d_i the geodesic travel.
+        Robots are chosen greedily, best pair first, so the team spreads over
+        the frontiers. A robot with no stand point that shows ``sweep_min`` * A
+        of live unknown space holds; when none has one the sweep is over, as it
+        is by the other rules of the module docstring (2').
         """
         m = self.map
         A = self.mission.free_area
