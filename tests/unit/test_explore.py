@@ -319,3 +319,15 @@ def test_robots_of_different_ranges_keep_targets_that_only_the_longer_range_cove
     values = ((d > 2.1) & (d < 2.4)).reshape(-1).astype(np.float32)  # a ring only the 2.5 m robot sees from (5, 5)
     out = opt._assign(x, targets, trav, values, m.wall)
     assert np.array_equal(out, targets)
+
+
+def test_the_sweep_ends_when_the_placement_could_no_longer_be_reached_in_time() -> None:
+    opt, x = _two_doors()
+    opt.sweep_budget = 1.0  # only the arrival rule can end it
+    early = int(0.1 * opt.horizon) + 1
+    opt._plan(x, opt.mission.separation, step=early)
+    assert opt._sweeping
+    opt, x = _two_doors()
+    opt.sweep_budget = 1.0
+    opt._plan(x, opt.mission.separation, step=int(opt.sweep_arrive * opt.horizon) - 2)  # 2 steps: no journey ends in time
+    assert not opt._sweeping
