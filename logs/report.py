@@ -1,9 +1,13 @@
 """``swarm report``: the figure of a run, from its MCAP or its summary.json.
 
-Left: the environment (boundary, filled obstacles), each robot's trajectory
-(start green, path red, end blue), and the final monitored area (union of
-the visibility polygons, translucent). Right: J over the iterations. Optional
-GIF of the coverage evolving.
+Left: the environment (boundary, obstacles drawn over everything else), the
+final monitored area (union of the visibility polygons, translucent; a hole in
+it is unwatched floor), and per robot, in its own colour: its path from a
+hollow start marker to a filled end marker, its final visibility polygon and
+its range circle, labelled with its id and range. Right: J over the
+iterations, and with sensor noise also J_true, the noiseless J at the
+reported poses. A run that stopped early says so in both titles. Optional
+GIF (or MP4 with ffmpeg) of the coverage evolving, with the same colours.
 """
 
 from __future__ import annotations
@@ -20,14 +24,18 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import shapely  # noqa: E402
 from matplotlib.axes import Axes  # noqa: E402
+from matplotlib.figure import Figure  # noqa: E402
+from matplotlib.lines import Line2D  # noqa: E402
+from matplotlib.patches import Patch, PathPatch  # noqa: E402
+from matplotlib.path import Path as MplPath  # noqa: E402
 
 from logs.reader import read_recording  # noqa: E402
 from logs.replay import parse_run, scenario_of  # noqa: E402
 from swarm.domain.errors import LogError, SwarmError  # noqa: E402
-from swarm.domain.geometry import as_polygon, visibility_polygon  # noqa: E402
+from swarm.domain.geometry import as_polygon, coverage, visibility_polygon  # noqa: E402
 from swarm.domain.scenario import Scenario, load_scenario, parse_scenario  # noqa: E402
 
-__all__ = ["RunData", "animate", "check_animation_path", "figure", "load_run"]
+__all__ = ["RunData", "animate", "check_animation_path", "colour", "draw", "figure", "load_run"]
 
 
 @dataclass
@@ -37,6 +45,26 @@ class RunData:
     positions: np.ndarray  # (K, M, 2) metres
     polygons: list[list[np.ndarray]]  # per step, per robot: (n, 2) metres
     title: str
+    J_true: list[float] | None = None  # with sensor noise: the noiseless J at the reported poses
+
+    @property
+    def planned(self) -> int:
+        """Iterations the scenario asked for."""
+        return int(self.scenario.optimizer.iterations)
+
+    @property
+    def interrupted(self) -> bool:
+        return len(self.J) < self.planned
+
+
+def _noisy(sc: Scenario) -> bool:
+    return sc.sensor.pose_noise > 0 or sc.sensor.range_noise > 0
+
+
+def _true_J(sc: Scenario, positions: np.ndarray) -> list[float]:
+    """Noiseless J of each step's positions ((K, M, 2) metres), from the scenario's map."""
+    world = sc.world()
+    return [coverage([visibility_polygon(world, x, r) for x, r in zip(step, sc.ranges)], world.area) for step in positions]
 
 
 def load_run(path: str | Path) -> RunData:
@@ -52,11 +80,12 @@ def load_run(path: str | Path) -> RunData:
             sc = sc.replace(seed=s.get("seed"))
             positions = np.asarray(s["positions"], dtype=float)
             J = [float(v) for v in s["J"]]
+            J_true = [float(v) for v in s["J_true"]] if _noisy(sc) and len(s.get("J_true") or []) == len(J) else None
         except (OSError, ValueError, KeyError, TypeError) as exc:
             raise LogError(f"{p}: not a readable summary.json: {exc}") from exc
         world = sc.world()
         polygons = [[visibility_polygon(world, x, r) for x, r in zip(positions[-1], sc.ranges)]]
-        return RunData(sc, J, positions, polygons, f"{sc.name} ({s.get('algorithm', '?')}, seed {s.get('seed', '?')})")
+        return RunData(sc, J, positions, polygons, f"{sc.name} ({s.get('algorithm', '?')}, seed {s.get('seed', '?')})", J_true)
     rec = read_recording(p)
     sc = scenario_of(rec)
     log = parse_run(rec)
@@ -67,53 +96,105 @@ def load_run(path: str | Path) -> RunData:
     positions = np.array([[log.states[k][rid].pose for rid in ids] for k in steps], dtype=float)
     polygons = [[log.states[k][rid].polygon for rid in ids] for k in steps]
     J = [log.targets[k].J for k in steps]
-    return RunData(sc, J, positions, polygons, f"{sc.name} ({sc.optimizer.algorithm}, seed {sc.seed})")
+    J_true = _true_J(sc, positions) if _noisy(sc) else None
+    return RunData(sc, J, positions, polygons, f"{sc.name} ({sc.optimizer.algorithm}, seed {sc.seed})", J_true)
+
+
+def colour(i: int) -> tuple[float, float, float, float]:
+    """Robot i's colour, the same in every figure and frame."""
+    return plt.get_cmap("tab10")(i % 10)
 
 
 def _draw_environment(ax: Axes, sc: Scenario) -> None:
+    """Boundary and obstacles, above everything drawn before or after them."""
     b = np.vstack([sc.boundary, sc.boundary[:1]])
-    ax.plot(b[:, 0], b[:, 1], color="black", lw=1.5)
-    for i, o in enumerate(sc.obstacles):
-        ax.fill(o[:, 0], o[:, 1], color="0.35", label="obstacles" if i == 0 else None)
+    ax.plot(b[:, 0], b[:, 1], color="black", lw=1.5, zorder=8)
+    for o in sc.obstacles:
+        ax.fill(o[:, 0], o[:, 1], color="0.35", lw=0, zorder=8)
     ax.set_aspect("equal")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
 
 
-def _draw_coverage(ax: Axes, polygons: list[np.ndarray], *, label: str | None) -> None:
+def _draw_coverage(ax: Axes, polygons: list[np.ndarray]) -> None:
+    """The union of the polygons, its holes left open (they are unwatched floor or obstacles)."""
     union = shapely.union_all([g if g.is_valid else shapely.make_valid(g) for g in (as_polygon(v) for v in polygons) if not g.is_empty])
-    geoms = getattr(union, "geoms", [union])
-    for i, g in enumerate(geoms):
+    for g in getattr(union, "geoms", [union]):
         if g.geom_type != "Polygon" or g.is_empty:
             continue
-        x, y = g.exterior.xy
-        ax.fill(x, y, color="tab:cyan", alpha=0.35, lw=0, label=label if i == 0 else None)
-        for hole in g.interiors:
-            hx, hy = hole.xy
-            ax.fill(hx, hy, color="white", lw=0)
+        rings = [np.asarray(g.exterior.coords)] + [np.asarray(h.coords) for h in g.interiors]
+        verts = np.concatenate(rings)
+        codes = np.concatenate([[MplPath.MOVETO] + [MplPath.LINETO] * (len(r) - 2) + [MplPath.CLOSEPOLY] for r in rings])
+        ax.add_patch(PathPatch(MplPath(verts, codes), facecolor="tab:cyan", alpha=0.3, lw=0, zorder=1))
+
+
+def _draw_robots(ax: Axes, run: RunData, k: int) -> None:
+    """Each robot in its colour: path up to step k, start and step-k markers, visibility polygon and range circle at k."""
+    th = np.linspace(0.0, 2.0 * np.pi, 97)
+    for i, (rid, r) in enumerate(zip(run.scenario.ids, run.scenario.ranges)):
+        c = colour(i)
+        path = run.positions[: k + 1, i]
+        ax.plot(path[:, 0], path[:, 1], color=c, lw=1.1, alpha=0.85, zorder=4)
+        ax.plot(*path[0], "o", mfc="white", mec=c, mew=1.5, ms=6, zorder=5)
+        poly = np.asarray(run.polygons[min(k, len(run.polygons) - 1)][i], dtype=float)
+        if len(poly) >= 3:
+            loop = np.vstack([poly, poly[:1]])
+            ax.plot(loop[:, 0], loop[:, 1], color=c, lw=0.8, zorder=3)
+        x = path[-1]
+        ax.plot(x[0] + r * np.cos(th), x[1] + r * np.sin(th), color=c, lw=0.7, ls="--", alpha=0.7, zorder=3)
+        ax.plot(*x, "o", color=c, mec="black", mew=0.8, ms=7, zorder=9)
+        ax.annotate(
+            f"{rid} ({r:g} m)", x, textcoords="offset points", xytext=(6, 6), fontsize=7.5, zorder=10,
+            bbox={"boxstyle": "round,pad=0.15", "fc": "white", "ec": c, "lw": 0.8, "alpha": 0.9},
+        )
+
+
+def _legend(ax: Axes, *, end: str) -> None:
+    handles = [
+        Patch(color="0.35", label="obstacles"),
+        Patch(color="tab:cyan", alpha=0.3, label="monitored"),
+        Line2D([], [], color="0.3", lw=1.1, label="path (a colour per robot)"),
+        Line2D([], [], marker="o", ls="", mfc="white", mec="0.3", mew=1.5, label="start"),
+        Line2D([], [], marker="o", ls="", color="0.3", mec="black", label=end),
+        Line2D([], [], color="0.3", lw=0.8, label="visibility polygon"),
+        Line2D([], [], color="0.3", lw=0.7, ls="--", label="range"),
+    ]
+    ax.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, -0.11), ncol=4, fontsize=8, frameon=False)
+
+
+def _stopped(run: RunData) -> str:
+    return f"stopped at iteration {len(run.J)} of {run.planned}" if run.interrupted else f"{len(run.J)} iterations"
+
+
+def draw(run: RunData) -> Figure:
+    """The two-panel figure of ``run`` (see the module docstring)."""
+    fig, (ax, axj) = plt.subplots(1, 2, figsize=(13, 5.8), gridspec_kw={"width_ratios": [1.15, 1]})
+    _draw_environment(ax, run.scenario)
+    _draw_coverage(ax, run.polygons[-1])
+    _draw_robots(ax, run, len(run.positions) - 1)
+    _legend(ax, end="end")
+    if run.interrupted:
+        ax.set_title(f"{run.title}: {_stopped(run)}, last J = {run.J[-1]:.3f}")
+    else:
+        ax.set_title(f"{run.title}: final J = {run.J[-1]:.3f}")
+    steps = np.arange(1, len(run.J) + 1)
+    axj.plot(steps, run.J, color="tab:blue", lw=1.5, label="J measured (noisy sensors)" if run.J_true is not None else "J measured")
+    if run.J_true is not None:
+        axj.plot(steps, run.J_true, color="black", lw=1.0, label="J_true (noiseless, at the reported poses)")
+    axj.set_xlabel("iteration")
+    axj.set_ylabel("J (fraction of free area monitored)")
+    axj.set_ylim(0, 1.02)
+    axj.set_xlim(0, max(run.planned, len(run.J)))
+    axj.grid(alpha=0.3)
+    axj.legend(loc="lower right", fontsize=8)
+    axj.set_title(f"coverage, {_stopped(run)} (best J {max(run.J):.3f})")
+    fig.tight_layout()
+    return fig
 
 
 def figure(run: RunData, out: str | Path) -> Path:
     """Write the two-panel figure to ``out`` (PNG, SVG or PDF by suffix)."""
-    fig, (ax, axj) = plt.subplots(1, 2, figsize=(13, 5.6), gridspec_kw={"width_ratios": [1.15, 1]})
-    _draw_environment(ax, run.scenario)
-    _draw_coverage(ax, run.polygons[-1], label="monitored at the end")
-    for i, rid in enumerate(run.scenario.ids):
-        path = run.positions[:, i]
-        ax.plot(path[:, 0], path[:, 1], color="tab:red", lw=1.0, label="trajectories" if i == 0 else None)
-        ax.plot(*path[0], "o", color="tab:green", ms=6, label="start" if i == 0 else None)
-        ax.plot(*path[-1], "o", color="tab:blue", ms=7, label="end" if i == 0 else None)
-        ax.annotate(rid, path[-1], textcoords="offset points", xytext=(5, 5), fontsize=8)
-    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.11), ncol=5, fontsize=8, frameon=False)
-    ax.set_title(f"{run.title}: final J = {run.J[-1]:.3f}")
-    axj.plot(np.arange(len(run.J)), run.J, color="tab:blue", lw=1.5, label="J measured")
-    axj.set_xlabel("iteration")
-    axj.set_ylabel("J (fraction of free area monitored)")
-    axj.set_ylim(0, 1.02)
-    axj.grid(alpha=0.3)
-    axj.legend(loc="lower right")
-    axj.set_title(f"coverage over {len(run.J)} iterations (best {max(run.J):.3f})")
-    fig.tight_layout()
+    fig = draw(run)
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     try:
@@ -146,18 +227,26 @@ def animate(run: RunData, out: str | Path, *, frames: int = 60) -> Path:
         raise SwarmError("--animate needs a run.mcap (a summary.json holds no per-step polygons)")
     suffix = check_animation_path(out)
     idx = np.unique(np.linspace(0, len(run.polygons) - 1, min(frames, len(run.polygons))).astype(int))
-    fig, ax = plt.subplots(figsize=(6, 5.5))
+    fig, ax = plt.subplots(figsize=(6.5, 6.5))
 
-    def draw(n: int) -> None:
+    lo = np.min(run.scenario.boundary, axis=0)
+    hi = np.max(run.scenario.boundary, axis=0)
+    pad = 0.03 * float(np.max(hi - lo))
+
+    def frame(n: int) -> None:
         k = int(idx[n])
         ax.clear()
         _draw_environment(ax, run.scenario)
-        _draw_coverage(ax, run.polygons[k], label=None)
-        ax.plot(run.positions[: k + 1, :, 0], run.positions[: k + 1, :, 1], color="tab:red", lw=0.8)
-        ax.plot(run.positions[k, :, 0], run.positions[k, :, 1], "o", color="tab:blue")
-        ax.set_title(f"{run.title}: step {k}, J = {run.J[k]:.3f}")
+        _draw_coverage(ax, run.polygons[k])
+        _draw_robots(ax, run, k)
+        ax.set_xlim(lo[0] - pad, hi[0] + pad)
+        ax.set_ylim(lo[1] - pad, hi[1] + pad)
+        _legend(ax, end="now")
+        true = f", J_true = {run.J_true[k]:.3f}" if run.J_true is not None else ""
+        ax.set_title(f"{run.title}\niteration {k + 1} of {run.planned}: J = {run.J[k]:.3f}{true}", fontsize=9)
+        fig.tight_layout()
 
-    anim = FuncAnimation(fig, draw, frames=len(idx))
+    anim = FuncAnimation(fig, frame, frames=len(idx))
     out = Path(out)
     if suffix == ".mp4":
         from matplotlib.animation import FFMpegWriter
