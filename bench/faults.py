@@ -64,29 +64,49 @@ def drill(*, robots: int = 16, kills: int = 4, iterations: int = 600, seed: int 
     return result
 
 
+def _rows(steps: list[int], span: float, *, gap: float = 0.18) -> list[int]:
+    """A text row for each event (sorted by step) so that labels closer than ``gap`` * span share no row."""
+    last: list[float] = []  # per row, the step of its last label
+    rows = []
+    for s in steps:
+        row = next((k for k, t in enumerate(last) if s - t >= gap * span), len(last))
+        if row == len(last):
+            last.append(s)
+        last[row] = s
+        rows.append(row)
+    return rows
+
+
 def figure(result: dict[str, Any], path: Path) -> None:
+    """J and the team size over the steps; each loss and join marked and labelled, no two labels on top of each other."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(9, 4.2))
+    fig, ax = plt.subplots(figsize=(9, 4.6))
     ax.plot(result["J"], color="tab:blue", label="J (from the robots alive)")
     ax.set_xlabel("step")
     ax.set_ylabel("J")
-    ax.set_ylim(0, max(result["J"]) * 1.15)
-    for f in result["faults_seen"]:
-        colour = {"lost": "tab:red", "joined": "tab:green", "stale": "tab:orange"}[f["event"]]
+    top = max(result["J"]) * 1.45
+    ax.set_ylim(0, top)
+    colours = {"lost": "tab:red", "joined": "tab:green", "stale": "tab:orange"}
+    events = sorted(result["faults_seen"], key=lambda f: (f["step"], f["robot"]))
+    rows = _rows([f["step"] for f in events], float(max(1, len(result["J"]))))
+    for f, row in zip(events, rows):
+        colour = colours.get(f["event"], "0.3")
         ax.axvline(f["step"], color=colour, lw=0.8, ls="--")
-        ax.annotate(f"{f['robot']} {f['event']}", (f["step"], ax.get_ylim()[1] * 0.97), rotation=90, fontsize=7, va="top", ha="right", color=colour)
+        ax.annotate(
+            f"{f['robot']} {f['event']} (step {f['step']})", (f["step"], top * (0.97 - 0.075 * row)), fontsize=7.5, va="top", ha="left",
+            color=colour, xytext=(3, 0), textcoords="offset points", bbox={"boxstyle": "round,pad=0.15", "fc": "white", "ec": "none", "alpha": 0.85},
+        )
     ax2 = ax.twinx()
     ax2.step(range(len(result["team_size"])), result["team_size"], where="post", color="0.4", lw=1, label="team size")
     ax2.set_ylabel("robots in the team")
-    ax2.set_ylim(0, result["robots"] + 1)
-    ax.set_title(
-        f"{result['robots']} robots, {len(result['killed'])} killed (SIGKILL), 1 rejoins: "
-        f"completed={result['completed']}, processes left={len(result['processes_left'])}"
-    )
+    ax2.set_ylim(0, result["robots"] * 1.45)
+    done = "the run completed" if result["completed"] else "the run did NOT complete"
+    left = "no process left behind" if not result["processes_left"] else f"{len(result['processes_left'])} processes left behind"
+    ax.set_title(f"{result['robots']} robots, {len(result['killed'])} killed with SIGKILL, 1 rejoins: {done}, {left}", fontsize=10)
     h1, l1 = ax.get_legend_handles_labels()
     h2, l2 = ax2.get_legend_handles_labels()
     ax.legend(h1 + h2, l1 + l2, loc="lower right", fontsize=8)
@@ -102,8 +122,19 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--iterations", type=int, default=600)
     p.add_argument("--seed", type=int, default=7)
     p.add_argument("--out", type=Path, default=Path("bench/results/local"), help="output directory (default bench/results/local, untracked; bench/results refreshes the committed figure)")
+    p.add_argument("--redraw", action="store_true", help="only redraw faults.png from the faults.json already in --out")
     args = p.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
+    if args.redraw:
+        src = args.out / "faults.json"
+        try:
+            result = json.loads(src.read_text())
+        except (OSError, ValueError) as exc:
+            print(f"python -m bench.faults: --redraw: cannot read {src}: {exc}", file=sys.stderr)
+            return 2
+        figure(result, args.out / "faults.png")
+        print(f"wrote {args.out / 'faults.png'} from {src}")
+        return 0
     with tempfile.TemporaryDirectory() as run_dir:
         result = drill(robots=args.robots, kills=args.kills, iterations=args.iterations, seed=args.seed, out=Path(run_dir))
     (args.out / "faults.json").write_text(json.dumps(result, indent=1))
