@@ -13,6 +13,7 @@ GIF (or MP4 with ffmpeg) of the coverage evolving, with the same colours.
 from __future__ import annotations
 
 import json
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -46,6 +47,7 @@ class RunData:
     polygons: list[list[np.ndarray]]  # per step, per robot: (n, 2) metres
     title: str
     J_true: list[float] | None = None  # with sensor noise: the noiseless J at the reported poses
+    true_steps: list[int] | None = None  # the (0-based) steps J_true is of; None: every step
 
     @property
     def planned(self) -> int:
@@ -61,10 +63,13 @@ def _noisy(sc: Scenario) -> bool:
     return sc.sensor.pose_noise > 0 or sc.sensor.range_noise > 0
 
 
-def _true_J(sc: Scenario, positions: np.ndarray) -> list[float]:
-    """Noiseless J of each step's positions ((K, M, 2) metres), from the scenario's map."""
+_TRUE_POINTS = 1000  # most steps J_true is recomputed at for a figure (a visibility polygon per robot each)
+
+
+def _true_J(sc: Scenario, positions: np.ndarray, steps: Sequence[int]) -> list[float]:
+    """Noiseless J of the positions ((K, M, 2) metres) at ``steps``, from the scenario's map."""
     world = sc.world()
-    return [coverage([visibility_polygon(world, x, r) for x, r in zip(step, sc.ranges)], world.area) for step in positions]
+    return [coverage([visibility_polygon(world, x, r) for x, r in zip(positions[k], sc.ranges)], world.area) for k in steps]
 
 
 def load_run(path: str | Path) -> RunData:
@@ -96,8 +101,11 @@ def load_run(path: str | Path) -> RunData:
     positions = np.array([[log.states[k][rid].pose for rid in ids] for k in steps], dtype=float)
     polygons = [[log.states[k][rid].polygon for rid in ids] for k in steps]
     J = [log.targets[k].J for k in steps]
-    J_true = _true_J(sc, positions) if _noisy(sc) else None
-    return RunData(sc, J, positions, polygons, f"{sc.name} ({sc.optimizer.algorithm}, seed {sc.seed})", J_true)
+    if not _noisy(sc):
+        return RunData(sc, J, positions, polygons, f"{sc.name} ({sc.optimizer.algorithm}, seed {sc.seed})")
+    # A long run's J_true at evenly spread steps: the curve reads the same, the figure stays quick.
+    at = np.unique(np.linspace(0, len(steps) - 1, min(len(steps), _TRUE_POINTS)).astype(int)).tolist()
+    return RunData(sc, J, positions, polygons, f"{sc.name} ({sc.optimizer.algorithm}, seed {sc.seed})", _true_J(sc, positions, at), at)
 
 
 def colour(i: int) -> tuple[float, float, float, float]:
@@ -180,7 +188,8 @@ def draw(run: RunData) -> Figure:
     steps = np.arange(1, len(run.J) + 1)
     axj.plot(steps, run.J, color="tab:blue", lw=1.5, label="J measured (noisy sensors)" if run.J_true is not None else "J measured")
     if run.J_true is not None:
-        axj.plot(steps, run.J_true, color="black", lw=1.0, label="J_true (noiseless, at the reported poses)")
+        at = np.arange(len(run.J_true)) if run.true_steps is None else np.asarray(run.true_steps)
+        axj.plot(at + 1, run.J_true, color="black", lw=1.0, label="J_true (noiseless, at the reported poses)")
     axj.set_xlabel("iteration")
     axj.set_ylabel("J (fraction of free area monitored)")
     axj.set_ylim(0, 1.02)
@@ -229,6 +238,7 @@ def animate(run: RunData, out: str | Path, *, frames: int = 60) -> Path:
     idx = np.unique(np.linspace(0, len(run.polygons) - 1, min(frames, len(run.polygons))).astype(int))
     fig, ax = plt.subplots(figsize=(6.5, 6.5))
 
+    frame_true = None if run.J_true is None else _true_J(run.scenario, run.positions, idx.tolist())
     lo = np.min(run.scenario.boundary, axis=0)
     hi = np.max(run.scenario.boundary, axis=0)
     pad = 0.03 * float(np.max(hi - lo))
@@ -242,7 +252,7 @@ def animate(run: RunData, out: str | Path, *, frames: int = 60) -> Path:
         ax.set_xlim(lo[0] - pad, hi[0] + pad)
         ax.set_ylim(lo[1] - pad, hi[1] + pad)
         _legend(ax, end="now")
-        true = f", J_true = {run.J_true[k]:.3f}" if run.J_true is not None else ""
+        true = f", J_true = {frame_true[n]:.3f}" if frame_true is not None else ""
         ax.set_title(f"{run.title}\niteration {k + 1} of {run.planned}: J = {run.J[k]:.3f}{true}", fontsize=9)
         fig.tight_layout()
 

@@ -103,3 +103,14 @@ def test_with_noise_both_J_and_J_true_are_plotted() -> None:
 def test_the_animation_is_a_gif(tmp_path: Path) -> None:
     out = animate(_ring_run(), tmp_path / "a.gif", frames=3)
     assert out.read_bytes()[:6] == b"GIF89a"
+
+
+def test_J_true_of_some_steps_only_is_drawn_at_those_steps() -> None:
+    sc = dataclasses.replace(load_scenario("obstacles3"), sensor=SensorSettings(0.05, 0.05))
+    run = _ring_run(scenario=sc, J_true=[0.05, 0.06, 0.07], true_steps=[0, 2, 4])
+    fig = draw(run)
+    try:
+        (line,) = [ln for ln in fig.axes[1].lines if "J_true" in str(ln.get_label())]
+        assert line.get_xdata().tolist() == [1, 3, 5]  # iterations are 1-based, steps 0-based
+    finally:
+        plt.close(fig)
