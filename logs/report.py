@@ -82,7 +82,7 @@ def load_run(path: str | Path) -> RunData:
                 sc = parse_scenario(s["scenario_toml"], source=f"{p} (scenario_toml)", default_name=str(s["scenario"]))
             else:  # a summary from before the scenario was stored in it: a built-in name or a path
                 sc = load_scenario(s["scenario"])
-            sc = sc.replace(seed=s.get("seed"))
+            sc = sc.replace(seed=s.get("seed"), iterations=int(s.get("iterations", sc.optimizer.iterations)))  # the run's, overrides included
             positions = np.asarray(s["positions"], dtype=float)
             J = [float(v) for v in s["J"]]
             J_true = [float(v) for v in s["J_true"]] if _noisy(sc) and len(s.get("J_true") or []) == len(J) else None

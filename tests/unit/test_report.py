@@ -114,3 +114,19 @@ def test_J_true_of_some_steps_only_is_drawn_at_those_steps() -> None:
         assert line.get_xdata().tolist() == [1, 3, 5]  # iterations are 1-based, steps 0-based
     finally:
         plt.close(fig)
+
+
+def test_a_summary_run_with_its_iterations_overridden_is_whole_not_stopped(tmp_path: Path) -> None:
+    import json
+
+    from logs.report import load_run
+
+    sc = load_scenario("obstacles3")
+    positions = np.repeat(sc.starts[None], 5, axis=0).tolist()
+    summary = {"scenario": "obstacles3", "algorithm": "explore", "seed": 1, "iterations": 5, "positions": positions, "J": [0.1] * 5}
+    (tmp_path / "summary.json").write_text(json.dumps(summary))
+    run = load_run(tmp_path / "summary.json")
+    assert run.planned == 5 and not run.interrupted  # the scenario says 300; the run was asked for 5
+    summary["iterations"] = 9
+    (tmp_path / "summary.json").write_text(json.dumps(summary))
+    assert load_run(tmp_path / "summary.json").interrupted
