@@ -331,3 +331,22 @@ def test_the_sweep_ends_when_the_placement_could_no_longer_be_reached_in_time() 
     opt.sweep_budget = 1.0
     opt._plan(x, opt.mission.separation, step=int(opt.sweep_arrive * opt.horizon) - 2)  # 2 steps: no journey ends in time
     assert not opt._sweeping
+
+
+def test_a_team_formed_during_the_sweep_sweeps_on_from_the_learned_map() -> None:
+    opt, x = _two_doors()
+    opt._plan(x, opt.mission.separation, step=0)
+    assert opt._sweeping
+    # One more robot joins at step 10: the new team keeps what was seen and sweeps both doors.
+    joined = dataclasses.replace(opt.mission.robots[1], id="r9")
+    team = dataclasses.replace(opt.mission, robots=(*opt.mission.robots, joined))
+    sub = opt.for_team(team)
+    assert np.array_equal(sub.map.seen, opt.map.seen) and np.array_equal(sub.map.wall, opt.map.wall)
+    x3 = np.vstack([x, [[10.2, 2.0]]])
+    sub._plan(x3, team.separation, step=10)
+    assert sub._sweeping and sub.targets is not None
+    assert any(t[0] < 5.0 for t in sub.targets) and any(t[0] > 14.5 for t in sub.targets)
+    # Formed after the sweep's budget, a team is placed at once.
+    late = opt.for_team(team)
+    late._plan(x3, team.separation, step=int(late.sweep_budget * late.horizon))
+    assert not late._sweeping
