@@ -30,10 +30,12 @@ def test_a_robot_killed_mid_run_is_lost_and_the_run_completes(swarm_run):
     lost = [e for e in log.events if e.kind == "lost"]
     assert [(e.robot_id, e.source) for e in lost] == [("r2", "coordinator")]
     k = lost[0].step
-    # Lost at the first step it sent no state for: after the kill (the test's view of the
-    # newest step may lag the coordinator's under load, so no upper bound from it).
+    # Lost after the kill (the test's view of the newest step may lag the coordinator's under
+    # load, so no upper bound from it), at the first step it sent no state for, or at its last
+    # one: a state sent just before the kill may arrive after its liveliness token is gone,
+    # and the coordinator then drops the robot from that step already.
     last = max(j for j, states in log.states.items() if "r2" in states)
-    assert before <= k == last + 1, (before, k, last)
+    assert before <= k and last <= k <= last + 1, (before, k, last)
     # Every step was decided, r2 in the team before it was lost and not after.
     assert log.steps == list(range(80))
     assert all("r2" in log.targets[j].robot_ids for j in range(k))
