@@ -645,10 +645,7 @@ class Explorer:
             # Over once the journey to where the team would be placed now would end after
             # ``sweep_arrive`` of the mission.
             t = self._place(cand, masks, values, block, trav, separation + 0.05, [None])[0]
-            ty, tx, _ = m.cell(t)
-            d = np.array([[reach[i][ty[j], tx[j]] for j in range(len(t))] for i in range(len(x))])
-            same = self.ranges[:, None] == self.ranges[None, :]
-            di = np.array([np.min(np.where(same[:, j], d[:, j], np.inf)) for j in range(len(t))])
+            _, di = self._travel(x, t, reach, detour=False)
             if np.all(np.isfinite(di)) and step + float(np.max(di)) / self.max_step >= self.sweep_arrive * self.horizon:
                 self._sweeping = False
         if self._sweeping:
@@ -689,20 +686,15 @@ class Explorer:
         def worth(t: np.ndarray | None) -> float:
             if t is None:
                 return -np.inf
-            ty, tx, tok = m.cell(t)
-            if not np.all(tok):
+            if not np.all(m.cell(t)[2]):
                 return -np.inf
-            # Travel time: the team's slowest robot, geodesic where known (robots of equal range may swap).
-            d = np.array([[reach[i][ty[j], tx[j]] for j in range(len(t))] for i in range(len(x))])
-            # Not reachable over known free space: straight, at a detour's price.
-            d = np.where(np.isfinite(d), d, 1.5 * np.hypot(*(x[:, None, :] - t[None, :, :]).transpose(2, 0, 1)))
-            same = self.ranges[:, None] == self.ranges[None, :]
-            di = np.array([np.min(np.where(same[:, j], d[:, j], np.inf)) for j in range(len(t))])
+            # Travel time: the team's slowest robot.
+            d, di = self._travel(x, t, reach, detour=True)
             T = float(np.max(di)) / self.max_step
             # While travelling: what the team sees now (known cells) fades to what the robots
             # staying put see, about halfway on average. A journey pays only if it arrives
             # early enough for the gain to outweigh what is left behind.
-            stay = [i for i in range(len(x)) if np.min(np.where(same[i], d[i], np.inf)) <= _STAY]
+            stay = [i for i in range(len(x)) if np.min(np.where(self.ranges == self.ranges[i], d[i], np.inf)) <= _STAY]
             during = 0.5 * (now + self._score_of(x[stay], stay, known, block))
             after = self._score_of(t, list(range(len(t))), values, block)
             T = min(T, float(left))
@@ -816,6 +808,22 @@ class Explorer:
             return None
         self._holding = holding
         return out
+
+    def _travel(self, x: np.ndarray, t: np.ndarray, reach: list[np.ndarray], *, detour: bool) -> tuple[np.ndarray, np.ndarray]:
+        """Journeys from positions ``x`` to targets ``t`` ((M, 2) metres each): (d, di).
+
+        d[i, j] is robot i's geodesic travel to target j over the traversable cells
+        (``reach``); with ``detour``, where no traversable path is known, the straight
+        line at a detour's price (1.5 times), else inf. di[j] is the shortest d[i, j]
+        over the robots i of target j's range (robots of equal range may swap).
+        """
+        ty, tx, _ = self.map.cell(t)
+        d = np.array([[reach[i][ty[j], tx[j]] for j in range(len(t))] for i in range(len(x))])
+        if detour:
+            d = np.where(np.isfinite(d), d, 1.5 * np.hypot(*(x[:, None, :] - t[None, :, :]).transpose(2, 0, 1)))
+        same = self.ranges[:, None] == self.ranges[None, :]
+        di = np.array([np.min(np.where(same[:, j], d[:, j], np.inf)) for j in range(len(t))])
+        return d, di
 
     def _explorers(self, x: np.ndarray, trav: np.ndarray, reach: list[np.ndarray], left: int, robots: set[int], seen_by: np.ndarray | None = None) -> dict[int, np.ndarray]:
         """Robots sent to the frontier: robot index -> the point it heads for.
