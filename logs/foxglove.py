@@ -1,35 +1,65 @@
-"""Foxglove view of a run: JSON channels with Foxglove's well-known schemas.
+"""Foxglove's view of a run: JSON messages with Foxglove's well-known schemas, and a layout.
 
-Foxglove does not decode msgpack, so ``swarm replay LOG --export-foxglove OUT``
-writes a second MCAP with JSON channels:
+Foxglove does not decode msgpack, so the viewer (:mod:`logs.view`: the live
+``swarm run --view`` / ``swarm view``, ``swarm replay --view``, and the file
+written by ``swarm replay --export-foxglove``) sends these JSON channels:
 
-``/scene``     ``foxglove.SceneUpdate`` per step: boundary and obstacles as
-               line loops, each robot as a sphere with its id as text, each
-               visibility polygon as a line loop in the robot's colour.
-``/coverage``  ``{timestamp, value}`` per step: J, for the Plot panel.
+``/scene``     ``foxglove.SceneUpdate`` per step: the map when the viewer knows
+               it (filled obstacles over everything), the area monitored now
+               (translucent), and each robot in its own colour: a sphere, its
+               id and range as text, its visibility polygon and range circle,
+               and an arrow to its next target.
+``/explored``  ``foxglove.SceneUpdate``: everything any robot has seen so far.
+``/coverage``  ``swarm.Coverage`` ``{timestamp, step, value, robots}`` per step:
+               J, for the Plot panel.
+``/events``    ``foxglove.Log``: ready, lost, stale, joined, done, ... for the
+               Log panel, warnings for robots lost or stale.
 
-The schemas below follow Foxglove's published message definitions field for
-field (a test checks them against the definitions shipped in the
-``foxglove-sdk`` package); time is ``{sec, nsec}`` as in Foxglove's JSON.
+The schemas follow Foxglove's published message definitions field for field (a
+test parses the messages into the definitions shipped in the ``foxglove-sdk``
+package); time is ``{sec, nsec}`` as in Foxglove's JSON. :func:`layout` is the
+Foxglove layout (``docs/foxglove-layout.json``) that opens these panels.
 """
 
 from __future__ import annotations
 
 import json
-from pathlib import Path
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
-from mcap.writer import CompressionType, Writer
+import shapely
+from shapely.geometry.base import BaseGeometry
 
-from logs.reader import Recording
-from logs.replay import parse_run, scenario_of
-from swarm.domain.scenario import Scenario
-
-__all__ = ["SCHEMAS", "scene_update", "coverage_value", "export_foxglove", "SCENE_TOPIC", "COVERAGE_TOPIC"]
+__all__ = [
+    "SCHEMAS",
+    "TOPICS",
+    "SCENE_TOPIC",
+    "EXPLORED_TOPIC",
+    "COVERAGE_TOPIC",
+    "EVENTS_TOPIC",
+    "FRAME",
+    "LOG_LEVEL",
+    "arrow",
+    "colour",
+    "coverage_value",
+    "deletion",
+    "entity",
+    "fill",
+    "layout",
+    "layout_json",
+    "log_line",
+    "loop",
+    "outline",
+    "sphere",
+    "text",
+    "time_of",
+]
 
 SCENE_TOPIC = "/scene"
+EXPLORED_TOPIC = "/explored"
 COVERAGE_TOPIC = "/coverage"
+EVENTS_TOPIC = "/events"
 FRAME = "world"
 
 
@@ -107,46 +137,135 @@ SCHEMAS: dict[str, dict[str, Any]] = {
             }
         ),
     },
+    "foxglove.Log": {
+        "$schema": "https://json-schema.org/draft/2020-12/schema",
+        "title": "foxglove.Log",
+        "description": "A log message",
+        **_obj(
+            {
+                "timestamp": _TIME,
+                "level": {"type": "integer", "enum": [0, 1, 2, 3, 4, 5], "description": "UNKNOWN 0, DEBUG 1, INFO 2, WARNING 3, ERROR 4, FATAL 5"},
+                "message": {"type": "string"},
+                "name": {"type": "string"},
+                "file": {"type": "string"},
+                "line": {"type": "integer", "minimum": 0},
+            }
+        ),
+    },
     "swarm.Coverage": {
         "$schema": "https://json-schema.org/draft/2020-12/schema",
         "title": "swarm.Coverage",
         "description": "Coverage J (fraction of the free area monitored) at one step",
-        **_obj({"timestamp": _TIME, "value": _NUM, "step": {"type": "integer"}}),
-        "required": ["timestamp", "value"],
+        **_obj({"timestamp": _TIME, "value": _NUM, "step": {"type": "integer"}, "robots": {"type": "integer", "minimum": 0}}),
+        "required": ["timestamp", "value", "step"],
     },
 }
 
-_PALETTE = [(0.12, 0.47, 0.71), (1.0, 0.5, 0.05), (0.17, 0.63, 0.17), (0.84, 0.15, 0.16), (0.58, 0.4, 0.74), (0.55, 0.34, 0.29), (0.89, 0.47, 0.76), (0.5, 0.5, 0.5)]
+#: Topic -> the schema name its messages have.
+TOPICS = {SCENE_TOPIC: "foxglove.SceneUpdate", EXPLORED_TOPIC: "foxglove.SceneUpdate", COVERAGE_TOPIC: "swarm.Coverage", EVENTS_TOPIC: "foxglove.Log"}
+
+#: Event kind -> foxglove.Log level (INFO 2, WARNING 3, ERROR 4).
+LOG_LEVEL = {"lost": 3, "stale": 3, "waiting": 3, "error": 4}
 
 
-def _time(t_ns: int) -> dict[str, int]:
-    return {"sec": int(t_ns // 1_000_000_000), "nsec": int(t_ns % 1_000_000_000)}
+# The report's colours (matplotlib's tab10), so a robot looks the same in the figure and in Foxglove.
+_PALETTE = [
+    (0.122, 0.467, 0.706), (1.0, 0.498, 0.055), (0.173, 0.627, 0.173), (0.839, 0.153, 0.157), (0.58, 0.404, 0.741),
+    (0.549, 0.337, 0.294), (0.89, 0.467, 0.761), (0.498, 0.498, 0.498), (0.737, 0.741, 0.133), (0.09, 0.745, 0.812),
+]  # fmt: skip
 
 
-def _pose(x: float = 0.0, y: float = 0.0, z: float = 0.0) -> dict[str, Any]:
-    return {"position": {"x": x, "y": y, "z": z}, "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}}
+def colour(i: int) -> tuple[float, float, float]:
+    """Robot ``i``'s colour (the i-th robot of the team)."""
+    return _PALETTE[i % len(_PALETTE)]
 
 
-def _color(rgb: tuple[float, float, float], a: float = 1.0) -> dict[str, float]:
-    return {"r": rgb[0], "g": rgb[1], "b": rgb[2], "a": a}
+def time_of(t_ns: int) -> dict[str, int]:
+    t_ns = max(0, int(t_ns))
+    return {"sec": t_ns // 1_000_000_000, "nsec": t_ns % 1_000_000_000}
 
 
-def _loop(points: np.ndarray, rgb: tuple[float, float, float], *, z: float = 0.0, thickness: float = 0.05, a: float = 1.0) -> dict[str, Any]:
+def _pose(x: float = 0.0, y: float = 0.0, z: float = 0.0, *, yaw: float = 0.0) -> dict[str, Any]:
+    return {"position": {"x": x, "y": y, "z": z}, "orientation": {"x": 0.0, "y": 0.0, "z": float(np.sin(yaw / 2)), "w": float(np.cos(yaw / 2))}}
+
+
+def _rgba(rgb: Sequence[float], a: float = 1.0) -> dict[str, float]:
+    return {"r": float(rgb[0]), "g": float(rgb[1]), "b": float(rgb[2]), "a": a}
+
+
+def _points(xy: np.ndarray, z: float) -> list[dict[str, float]]:
+    # Millimetres are plenty for a view, and keep a frame of a few hundred polygons small.
+    return [{"x": round(float(px), 3), "y": round(float(py), 3), "z": z} for px, py in np.asarray(xy, dtype=float)]
+
+
+def loop(points: np.ndarray, rgb: Sequence[float], *, z: float = 0.0, thickness: float = 0.05, a: float = 1.0) -> dict[str, Any]:
+    """A closed polyline (``lines`` primitive, LINE_LOOP) through ``points``: (n, 2) metres."""
     return {
         "type": 1,  # LINE_LOOP
         "pose": _pose(),
         "thickness": thickness,
         "scale_invariant": False,
-        "points": [{"x": float(px), "y": float(py), "z": z} for px, py in points],
-        "color": _color(rgb, a),
+        "points": _points(points, z),
+        "color": _rgba(rgb, a),
         "colors": [],
         "indices": [],
     }
 
 
-def _entity(eid: str, t_ns: int, **prims: list[dict[str, Any]]) -> dict[str, Any]:
+def fill(geom: BaseGeometry, rgb: Sequence[float], *, z: float = 0.0, a: float = 1.0) -> list[dict[str, Any]]:
+    """``geom`` (a polygon or multipolygon, holes kept) as filled ``triangles`` primitives."""
+    out = []
+    for part in getattr(geom, "geoms", [geom]):
+        if part.geom_type != "Polygon" or part.is_empty:
+            continue
+        tris = shapely.get_parts(shapely.constrained_delaunay_triangles(part))
+        if len(tris) == 0:
+            continue
+        corners = np.concatenate([np.asarray(t.exterior.coords)[:3] for t in tris])
+        out.append({"pose": _pose(), "points": _points(corners, z), "color": _rgba(rgb, a), "colors": [], "indices": []})
+    return out
+
+
+def outline(geom: BaseGeometry, rgb: Sequence[float], *, z: float = 0.0, thickness: float = 0.03, a: float = 1.0) -> list[dict[str, Any]]:
+    """Every ring of ``geom`` (exteriors and holes) as line loops."""
+    out = []
+    for part in getattr(geom, "geoms", [geom]):
+        if part.geom_type != "Polygon" or part.is_empty:
+            continue
+        for ring in (part.exterior, *part.interiors):
+            out.append(loop(np.asarray(ring.coords)[:-1], rgb, z=z, thickness=thickness, a=a))
+    return out
+
+
+def sphere(x: float, y: float, d: float, rgb: Sequence[float]) -> dict[str, Any]:
+    return {"pose": _pose(x, y, d / 2), "size": {"x": d, "y": d, "z": d}, "color": _rgba(rgb)}
+
+
+def text(x: float, y: float, z: float, label: str, rgb: Sequence[float]) -> dict[str, Any]:
+    return {"pose": _pose(x, y, z), "billboard": True, "font_size": 14.0, "scale_invariant": True, "color": _rgba(rgb), "text": label}
+
+
+def arrow(start: Sequence[float], end: Sequence[float], rgb: Sequence[float], *, z: float = 0.05) -> dict[str, Any] | None:
+    """An arrow from ``start`` to ``end`` (metres), or None if they (nearly) coincide."""
+    dx, dy = float(end[0]) - float(start[0]), float(end[1]) - float(start[1])
+    length = float(np.hypot(dx, dy))
+    if length < 1e-3:
+        return None
+    head = min(0.15, 0.5 * length)
+    return {
+        "pose": _pose(float(start[0]), float(start[1]), z, yaw=float(np.arctan2(dy, dx))),
+        "shaft_length": length - head,
+        "shaft_diameter": 0.03,
+        "head_length": head,
+        "head_diameter": 0.09,
+        "color": _rgba(rgb, 0.9),
+    }
+
+
+def entity(eid: str, t_ns: int, **prims: list[dict[str, Any]]) -> dict[str, Any]:
+    """One ``foxglove.SceneEntity`` in the world frame, shown until replaced or deleted."""
     ent: dict[str, Any] = {
-        "timestamp": _time(t_ns),
+        "timestamp": time_of(t_ns),
         "frame_id": FRAME,
         "id": eid,
         "lifetime": {"sec": 0, "nsec": 0},  # until replaced
@@ -158,49 +277,71 @@ def _entity(eid: str, t_ns: int, **prims: list[dict[str, Any]]) -> dict[str, Any
     return ent
 
 
-def scene_update(sc: Scenario, poses: dict[str, tuple[float, float]], polygons: dict[str, np.ndarray], t_ns: int) -> dict[str, Any]:
-    """One foxglove.SceneUpdate: the map, and each robot with its visibility polygon."""
-    walls = [_loop(sc.boundary, (0.1, 0.1, 0.1), thickness=0.08)] + [_loop(o, (0.35, 0.35, 0.35), thickness=0.06) for o in sc.obstacles]
-    entities = [_entity("map", t_ns, lines=walls)]
-    for i, rid in enumerate(sc.ids):
-        if rid not in poses:
-            continue
-        rgb = _PALETTE[i % len(_PALETTE)]
-        x, y = poses[rid]
-        d = 2.0 * sc.radius
-        sphere = {"pose": _pose(x, y, sc.radius), "size": {"x": d, "y": d, "z": d}, "color": _color(rgb)}
-        text = {"pose": _pose(x, y, 3 * sc.radius), "billboard": True, "font_size": 14.0, "scale_invariant": True, "color": _color(rgb), "text": rid}
-        lines = [_loop(polygons[rid], rgb, z=0.01, thickness=0.03, a=0.9)] if len(polygons.get(rid, ())) >= 3 else []
-        entities.append(_entity(f"robot/{rid}", t_ns, spheres=[sphere], texts=[text], lines=lines))
-    return {"deletions": [], "entities": entities}
+def deletion(eid: str, t_ns: int) -> dict[str, Any]:
+    return {"timestamp": time_of(t_ns), "type": 0, "id": eid}  # MATCHING_ID
 
 
-def coverage_value(J: float, step: int, t_ns: int) -> dict[str, Any]:
-    return {"timestamp": _time(t_ns), "value": float(J), "step": step}
+def coverage_value(J: float, step: int, t_ns: int, *, robots: int = 0) -> dict[str, Any]:
+    return {"timestamp": time_of(t_ns), "value": float(J), "step": int(step), "robots": int(robots)}
 
 
-def export_foxglove(rec: Recording, out: str | Path) -> int:
-    """Write the JSON channels of a recording to ``out``; returns the messages written."""
-    sc = scenario_of(rec)
-    log = parse_run(rec)
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    n = 0
-    with open(out, "wb") as f:
-        w = Writer(f, compression=CompressionType.ZSTD)
-        w.start(profile="", library="swarm-coverage foxglove export")
-        for name, data in rec.metadata.items():
-            w.add_metadata(name, data)
-        ids = {name: w.register_schema(name, "jsonschema", json.dumps(schema).encode()) for name, schema in SCHEMAS.items()}
-        scene = w.register_channel(SCENE_TOPIC, "json", ids["foxglove.SceneUpdate"])
-        cov = w.register_channel(COVERAGE_TOPIC, "json", ids["swarm.Coverage"])
-        for k in log.steps:
-            t = log.targets[k]
-            states = log.states.get(k, {})
-            t_ns = t.t_ns or max((s.t_ns for s in states.values()), default=0)
-            msg = scene_update(sc, {r: s.pose for r, s in states.items()}, {r: s.polygon for r, s in states.items()}, t_ns)
-            w.add_message(scene, log_time=t_ns, publish_time=t_ns, data=json.dumps(msg).encode(), sequence=k)
-            w.add_message(cov, log_time=t_ns, publish_time=t_ns, data=json.dumps(coverage_value(t.J, k, t_ns)).encode(), sequence=k)
-            n += 2
-        w.finish()
-    return n
+def log_line(message: str, name: str, t_ns: int, *, level: int = 2) -> dict[str, Any]:
+    """One ``foxglove.Log`` message (level INFO 2 unless given)."""
+    return {"timestamp": time_of(t_ns), "level": level, "message": message, "name": name, "file": "", "line": 0}
+
+
+def layout() -> dict[str, Any]:
+    """The Foxglove layout of ``docs/foxglove-layout.json``: 3D scene, J plot, event log.
+
+    The 3D panel looks straight down on the world frame (the floor plan), with
+    the scene and the explored region on; the plot draws ``/coverage.value``
+    against the step; the log shows ``/events``.
+    """
+    return {
+        "configById": {
+            "3D!swarm": {
+                "cameraState": {
+                    "perspective": False,
+                    "distance": 30.0,
+                    "phi": 0.0,
+                    "thetaOffset": 0.0,
+                    "target": [0.0, 0.0, 0.0],
+                    "targetOffset": [0.0, 0.0, 0.0],
+                    "targetOrientation": [0.0, 0.0, 0.0, 1.0],
+                    "fovy": 45.0,
+                    "near": 0.5,
+                    "far": 5000.0,
+                },
+                "followTf": FRAME,
+                "followMode": "follow-none",
+                "scene": {"backgroundColor": "#ffffff", "labelScaleFactor": 1.0},
+                "layers": {"grid": {"layerId": "foxglove.Grid", "visible": False}},
+                "topics": {SCENE_TOPIC: {"visible": True}, EXPLORED_TOPIC: {"visible": True}},
+            },
+            "Plot!coverage": {
+                "paths": [{"value": f"{COVERAGE_TOPIC}.value", "enabled": True, "timestampMethod": "receiveTime", "label": "J"}],
+                "xAxisVal": "custom",
+                "xAxisPath": {"value": f"{COVERAGE_TOPIC}.step", "enabled": True},
+                "minYValue": 0.0,
+                "maxYValue": 1.0,
+                "showLegend": True,
+                "legendDisplay": "floating",
+                "isSynced": True,
+                "title": "coverage J",
+            },
+            "RosOut!events": {"topicToRender": EVENTS_TOPIC, "searchTerms": [], "minLogLevel": 1},
+        },
+        "globalVariables": {},
+        "userNodes": {},
+        "playbackConfig": {"speed": 1.0},
+        "layout": {
+            "direction": "row",
+            "first": "3D!swarm",
+            "second": {"direction": "column", "first": "Plot!coverage", "second": "RosOut!events", "splitPercentage": 60},
+            "splitPercentage": 65,
+        },
+    }
+
+
+def layout_json() -> str:
+    return json.dumps(layout(), indent=2) + "\n"

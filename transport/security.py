@@ -5,7 +5,7 @@ A certificate directory (written by ``swarm certs``) holds::
     DIR/ca.pem                 the swarm's CA certificate (every process trusts only it)
     DIR/ca.key                 the CA's key: needed only to issue more certificates; keep it off the robots
     DIR/<name>.pem, <name>.key one certificate and key per identity, CN = <name>:
-                               coordinator, recorder, launcher, router, replay, and one per robot id
+                               coordinator, recorder, launcher, router, replay, viewer, and one per robot id
 
 Every link is TLS with both sides authenticated by the CA; nothing else is
 accepted (``transport/link/protocols = ["tls"]``). Access control is enforced by
@@ -18,6 +18,7 @@ own rules still cannot get a forged message into anyone else's session:
     coordinator   may put  swarm/<run>/coordinator/targets, swarm/<run>/event/coordinator;
                   token    swarm/<run>/alive/coordinator
     recorder      may put  swarm/<run>/event/recorder; token swarm/<run>/alive/recorder
+    viewer        may put  swarm/<run>/event/viewer (its "ready"); otherwise it only subscribes
     launcher      subscribes only (it is the hub)
     replay        may put  anything under swarm/<run>/** (an operator tool: its key is a master key)
     router        anything under swarm/<run>/** (it relays, and filters its clients by these same rules)
@@ -52,7 +53,7 @@ __all__ = [
 ]
 
 # Identities that are not robots; a robot id may not take one of these names.
-ROLES = ("coordinator", "recorder", "launcher", "router", "replay")
+ROLES = ("coordinator", "recorder", "launcher", "router", "replay", "viewer")
 
 _SUBSCRIBE = ["declare_subscriber", "declare_liveliness_subscriber", "liveliness_query"]
 
@@ -137,6 +138,8 @@ def publish_rights(name: str, run: str) -> dict[str, list[str]]:
         return {"put": [keys.targets(run), keys.event(run, name)], "liveliness_token": [keys.alive(run, name)]}
     if name == "recorder":
         return {"put": [keys.event(run, name)], "liveliness_token": [keys.alive(run, name)]}
+    if name == "viewer":
+        return {"put": [keys.event(run, name)]}
     return {"put": [keys.robot_space(run, name), keys.event(run, name)], "liveliness_token": [keys.alive(run, "robot", name)]}
 
 

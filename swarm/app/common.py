@@ -28,6 +28,9 @@ __all__ = [
     "add_transport_arguments",
     "transport_options",
     "check_run_id",
+    "parse_hostport",
+    "check_port_free",
+    "VIEW_DEFAULT",
     "say_if_unlinked",
     "roles",
 ]
@@ -114,7 +117,7 @@ def add_transport_arguments(p: argparse.ArgumentParser, *, listen_default: str =
 
 
 # The certificate (common name) each subcommand presents with --secure; a robot presents its --id.
-_IDENTITY = {"coordinator": "coordinator", "record": "recorder", "router": "router", "replay": "replay"}
+_IDENTITY = {"coordinator": "coordinator", "record": "recorder", "router": "router", "replay": "replay", "view": "viewer"}
 
 
 def transport_options(args: argparse.Namespace, *, mode: str = "peer", identity: str | None = None) -> Any:
@@ -166,6 +169,32 @@ def check_run_id(run_id: str) -> str:
     if not keys.valid_name(run_id):
         raise ScenarioError("--run-id", [f"{run_id!r} must be 1-64 letters, digits, '-' or '_'"])
     return run_id
+
+
+VIEW_DEFAULT = "127.0.0.1:8765"  # Foxglove's default WebSocket address
+
+
+def parse_hostport(text: str, flag: str) -> tuple[str, int]:
+    """``"HOST:PORT"`` (IPv6 as ``[::1]:PORT``) as (host, port); SwarmError naming ``flag`` otherwise."""
+    host, sep, port = text.rpartition(":")
+    host = host.strip("[]")
+    if not sep or not host or not port.isdigit() or not 0 <= int(port) <= 65535:
+        raise SwarmError(f"{flag} {text!r}: expected HOST:PORT with a port 0-65535, e.g. {VIEW_DEFAULT}")
+    return host, int(port)
+
+
+def check_port_free(host: str, port: int, flag: str) -> None:
+    """Refuse at once a viewer address that is taken (port 0: any free one, always fine)."""
+    import socket
+
+    if port == 0:
+        return
+    try:
+        family = socket.AF_INET6 if ":" in host else socket.AF_INET
+        with socket.socket(family, socket.SOCK_STREAM) as s:
+            s.bind((host, port))
+    except OSError as exc:
+        raise SwarmError(f"{flag} {host}:{port}: cannot listen there: {exc.strerror or exc} (another viewer, or Foxglove's own bridge? choose another port)") from exc
 
 
 def roles(text: str) -> list[str]:

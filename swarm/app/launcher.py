@@ -149,6 +149,7 @@ class Launcher:
     progress: Callable[[int, int, float, str], None] | None = None
     max_resumes: int = MAX_RESUMES
     resume_timeout: float = 15.0  # seconds for the recording to show a dead coordinator gone
+    view: str | None = None  # HOST:PORT: a viewer process serves the run to Foxglove there
     warn: Callable[[str], None] = field(default=lambda msg: print(f"swarm run: warning: {msg}", file=sys.stderr))
     children: list[Child] = field(default_factory=list)
     bus: ZenohBus | None = None
@@ -245,11 +246,27 @@ class Launcher:
         common = self._common()
         self._spawn("recorder", "recorder", ["swarm", "record", *common, "--out", str(self.mcap_path), "--until-done", str(m)])
         self._wait_event(lambda ev: ev.kind == "ready" and ev.source == "recorder", "the recorder to start")
+        if self.view is not None:
+            self._start_viewer(common)
         timeouts = ["--startup-timeout", str(self.startup_timeout)]
         self._spawn_coordinator()
         for r in self.scenario.robots:
             self._spawn("robot", r.id, ["swarm", "robot", *common, "--id", r.id, "--wait-for", "coordinator,recorder", *timeouts])
         self._wait_event(lambda ev: ev.kind == "ready" and ev.source == "coordinator", f"the coordinator and {m} robots to be ready")
+
+    def _start_viewer(self, common: list[str]) -> None:
+        """The viewer subscribes like the recorder; the run starts once it serves (or fails if it cannot)."""
+        viewer = self._spawn("viewer", "viewer", ["swarm", "view", *common, "--serve", str(self.view), "--until-done"])
+
+        def died() -> Event | None:
+            if viewer.proc is not None and viewer.proc.poll() is not None:
+                self._reported.append(viewer)
+                tail = viewer.tail()
+                raise LaunchError(f"the viewer (pid {viewer.pid}) {_cause(viewer.proc.returncode)} before serving --view {self.view}; its log {viewer.log_path}" + (f":\n{tail}" if tail else " is empty"))
+            return None
+
+        ev = self._wait_event(lambda ev: ev.kind == "ready" and ev.source == "viewer", f"the viewer to serve {self.view}", unheard=died)
+        print(f"swarm run: live view at {ev.detail or self.view}: in Foxglove, Open connection -> Foxglove WebSocket (layout: docs/foxglove-layout.json); it ends with the run", file=sys.stderr, flush=True)
 
     def _spawn_coordinator(self, *, resume: bool = False) -> Child:
         n = sum(1 for c in self.children if c.role == "coordinator")

@@ -15,11 +15,14 @@ from pathlib import Path
 from typing import Any
 
 from swarm.app.common import (
+    VIEW_DEFAULT,
     Progress,
     add_scenario_arguments,
     add_transport_arguments,
+    check_port_free,
     check_run_id,
     claim_out_dir,
+    parse_hostport,
     say_if_unlinked,
     roles,
     scenario_from_args,
@@ -29,7 +32,7 @@ from swarm.domain.errors import SwarmError, ScenarioError
 from swarm.domain.plugins import optimizer_names
 from swarm.domain.scenario import load_scenario
 
-__all__ = ["add_parsers", "dispatch", "run_main", "robot_main", "coordinator_main", "record_main", "router_main"]
+__all__ = ["add_parsers", "dispatch", "run_main", "robot_main", "coordinator_main", "record_main", "router_main", "view_main"]
 
 
 # --- typed entry points ---------------------------------------------------------------
@@ -50,6 +53,7 @@ def run_main(
     force: bool = False,
     run_id: str | None = None,
     quiet: bool = False,
+    view: str | None = None,
 ) -> dict[str, Any]:
     """``swarm run``: the multi-process swarm; writes ``out/run.mcap`` and ``out/summary.json``.
 
@@ -57,6 +61,7 @@ def run_main(
     each with its own certificate, from ``secure`` (a ``swarm certs``
     directory) or else from a CA and certificates made for this run alone in
     ``out/certs`` (keys owner-only). ``insecure`` runs in the clear instead.
+    ``view`` (HOST:PORT) also serves the run live to Foxglove from a viewer process.
     """
     from swarm.app.launcher import Launcher
 
@@ -74,6 +79,10 @@ def run_main(
             raise SecurityError(f"--secure {secure}: no certificate for robot {', '.join(missing)} (add it with 'swarm certs {secure} --robots {','.join(missing)}')")
     if insecure and secure is not None:
         raise SwarmError("--insecure and --secure contradict each other: choose one")
+    if view is not None:
+        check_port_free(*parse_hostport(view, "--view"), "--view")
+        if secure is not None and not (secure / "viewer.pem").is_file():
+            raise SwarmError(f"--secure {secure}: no certificate for the viewer (viewer.pem); add it with 'swarm certs {secure} --robots {','.join(sc.ids)}'")
     out = claim_out_dir(out, sc, force=force)
     label = f"run {sc.name} ({sc.optimizer.algorithm}, seed {sc.seed}, {len(sc.robots)} robots)"
     if secure is None and not insecure:
@@ -87,13 +96,15 @@ def run_main(
         how = "IN THE CLEAR (--insecure): any process that reaches the hub can publish into this run, targets included"
     progress = Progress(label, enabled=not quiet)
     launcher = Launcher(
-        scenario, sc, out, port=port, run_id=check_run_id(run_id) if run_id else "", step_timeout=step_timeout, zenoh_config=zenoh_config, secure=secure, progress=progress
-    )
+        scenario, sc, out, port=port, run_id=check_run_id(run_id) if run_id else "", step_timeout=step_timeout, zenoh_config=zenoh_config, secure=secure, progress=progress,
+        view=view,
+    )  # fmt: skip
     if not quiet:
         # What another process needs to join or record this run, before anything else.
         print(f"{label}: run id {launcher.run_id}  hub {launcher.hub}  output {out}", file=sys.stderr)
         print(f"{label}: {how}", file=sys.stderr)
-        print(f"{label}: starting recorder, coordinator and {len(sc.robots)} robot processes ...", file=sys.stderr)
+        extra = ", a viewer" if view is not None else ""
+        print(f"{label}: starting recorder{extra}, coordinator and {len(sc.robots)} robot processes ...", file=sys.stderr)
     summary = launcher.run()
     if not quiet:
         J = summary["J"]
@@ -217,6 +228,40 @@ def record_main(args: argparse.Namespace) -> int:
     return 0
 
 
+def view_main(args: argparse.Namespace) -> int:
+    """``swarm view``: serve a running swarm to Foxglove over its WebSocket protocol."""
+    from swarm.app.launcher import watch_parent
+
+    watch_parent()
+    from logs.view import FoxgloveServer, LiveView, ViewTeam
+    from transport.zenoh_bus import ZenohBus
+
+    host, port = parse_hostport(args.serve, "--serve")
+    run_id = check_run_id(args.run_id)
+    team = ViewTeam.of(scenario_from_args(args), source=args.scenario) if args.scenario else None
+    opts = transport_options(args)
+    server = FoxgloveServer(host, port, name=f"swarm {run_id}")
+    try:
+        with ZenohBus(opts) as bus:
+            say_if_unlinked(bus, args.connect, "viewer")
+            view = LiveView(
+                bus, server, run=run_id, team=team, until_done=args.until_done, url=server.url, say=lambda line: print(line, file=sys.stderr, flush=True)
+            )
+            known = f"the map of {args.scenario}" if team else "no map (no scenario given: only what the robots report)"
+            print(f"viewer: run {run_id} served at {server.url} for Foxglove (Open connection -> Foxglove WebSocket), {known}", file=sys.stderr, flush=True)
+
+            def on_signal(signum: int, frame: object) -> None:
+                view.stop()
+
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                signal.signal(sig, on_signal)
+            n = view.run()
+    finally:
+        server.close()
+    print(f"viewer: {n} scenes served; {view.overflow} samples dropped while behind; malformed {dict(view.model.dropped) or 'none'}")
+    return 0
+
+
 def router_main(args: argparse.Namespace) -> int:
     from transport.zenoh_bus import ZenohBus
 
@@ -254,6 +299,10 @@ def add_parsers(sub: Any) -> None:
     p.add_argument("--secure", type=Path, metavar="DIR", help="certificates from DIR (see 'swarm certs') instead of ones made for this run")
     p.add_argument("--insecure", action="store_true", help="run in the clear: no TLS, no access control (any process on the link can publish targets)")
     p.add_argument("--quiet", action="store_true", help="no progress output")
+    p.add_argument(
+        "--view", nargs="?", const=VIEW_DEFAULT, metavar="HOST:PORT",
+        help=f"serve the run live to Foxglove (WebSocket) while it runs (default address {VIEW_DEFAULT}); see 'swarm view'",
+    )  # fmt: skip
 
     p = sub.add_parser("robot", help="one robot agent process (simulated sensor and motion)")
     add_scenario_arguments(p)
@@ -281,6 +330,15 @@ def add_parsers(sub: Any) -> None:
     p.add_argument("--startup-timeout", type=float, default=60.0, help=argparse.SUPPRESS)
     add_transport_arguments(p)
 
+    p = sub.add_parser("view", help="serve a running swarm live to Foxglove (WebSocket protocol)")
+    p.add_argument("scenario", nargs="?", help="the run's scenario: its map is drawn, and the ranges (optional; the controller never sees the map)")
+    p.add_argument("--algorithm", choices=optimizer_names(), help=argparse.SUPPRESS)
+    p.add_argument("--iterations", type=int, help=argparse.SUPPRESS)
+    p.add_argument("--seed", type=int, help=argparse.SUPPRESS)
+    p.add_argument("--serve", default=VIEW_DEFAULT, metavar="HOST:PORT", help=f"where Foxglove connects (default {VIEW_DEFAULT})")
+    p.add_argument("--until-done", action="store_true", help="exit once the run is done (default: keep serving its last state until Ctrl-C)")
+    add_transport_arguments(p)
+
     p = sub.add_parser("router", help="run a Zenoh router (for multi-host set-ups)")
     add_transport_arguments(p, listen_default="tcp/127.0.0.1:7447")  # other hosts: an explicit --listen, ideally --secure
 
@@ -301,7 +359,8 @@ def dispatch(args: argparse.Namespace) -> int:
             force=args.force,
             run_id=args.run_id,
             quiet=args.quiet,
+            view=args.view,
         )
         return 0
-    handlers = {"robot": robot_main, "coordinator": coordinator_main, "record": record_main, "router": router_main}
+    handlers = {"robot": robot_main, "coordinator": coordinator_main, "record": record_main, "router": router_main, "view": view_main}
     return handlers[args.command](args)

@@ -9,7 +9,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from swarm.app.common import add_transport_arguments, transport_options
+from swarm.app.common import VIEW_DEFAULT, add_transport_arguments, transport_options
 from swarm.domain.errors import SwarmError
 
 __all__ = ["add_parsers", "dispatch", "replay_main", "report_main"]
@@ -29,11 +29,18 @@ def replay_main(
     as_json: bool = False,
     export_foxglove: Path | None = None,
     transport: Any = None,
+    view: str | None = None,
+    seek: int | None = None,
 ) -> int:
     from logs import replay
     from logs.reader import CorruptRecording, read_recording, stream_recording
 
-    if not (check or publish or export_foxglove is not None):
+    chosen = [name for name, on in (("--check", check), ("--publish", publish), ("--export-foxglove", export_foxglove is not None), ("--view", view is not None)) if on]
+    if len(chosen) > 1:
+        raise SwarmError(f"{' and '.join(chosen)}: choose one")
+    if seek is not None and view is None:
+        raise SwarmError("--seek needs --view (it is where the view starts)")
+    if not chosen:
         # Only the summary: one pass over a stream, so a long run's messages are never all in memory.
         stream = stream_recording(log)
         summary = replay.summarize(stream)
@@ -53,8 +60,10 @@ def replay_main(
         return 1  # --check fails on a damaged file like on a mismatch
     if not rec.complete:
         print(f"{log}: recording cut short; recovered {len(rec.messages)} messages ({rec.bytes_read} bytes) up to the last whole record", file=sys.stderr)
+    if view is not None:
+        return _serve_replay(rec, log, view, rate=rate, seek=seek)
     if export_foxglove is not None:
-        from logs.foxglove import export_foxglove as export
+        from logs.view import export_foxglove as export
 
         if export_foxglove.is_dir() or (export_foxglove.exists() and not export_foxglove.is_file()):
             raise SwarmError(f"--export-foxglove {export_foxglove}: is a directory (or not a regular file); give the MCAP file to write")
@@ -64,7 +73,7 @@ def replay_main(
             raise SwarmError(f"--export-foxglove {export_foxglove}: cannot create {export_foxglove.parent}: {exc.strerror or exc}") from exc
 
         n = export(rec, export_foxglove)
-        print(f"wrote {n} Foxglove messages (/scene, /coverage) to {export_foxglove}")
+        print(f"wrote {n} Foxglove messages (/scene, /explored, /coverage, /events) to {export_foxglove}")
         return 0
     if check:
         from swarm.app.verify import check as verify
@@ -89,6 +98,46 @@ def replay_main(
             for role in roles:  # let what is still queued reach them before the session closes
                 wait_for_departure(bus, target_run, role, 10.0)
         print(f"published {n} messages in {time.perf_counter() - t0:.2f} s, and {alive['up']} liveliness tokens ({alive['down']} withdrawn as recorded)")
+    return 0
+
+
+def _serve_replay(rec: Any, log: Path, view: str, *, rate: float, seek: int | None) -> int:
+    """``swarm replay LOG --view``: serve the recording to Foxglove at ``rate``, from step ``seek``."""
+    import signal
+    import threading
+
+    from logs.replay import scenario_of
+    from logs.view import FoxgloveServer, Playback, ViewTeam
+    from swarm.app.common import check_port_free, parse_hostport
+    from swarm.domain.errors import LogError
+
+    host, port = parse_hostport(view, "--view")
+    check_port_free(host, port, "--view")
+    try:
+        team: ViewTeam | None = ViewTeam.of(scenario_of(rec), source=f"{log} (metadata)")
+    except LogError as exc:
+        print(f"{exc}: the view shows no map", file=sys.stderr)
+        team = None
+    playback = Playback(rec, team=team, rate=rate)
+    if seek is not None:
+        playback.seek(playback.time_of_step(seek))
+    server = FoxgloveServer(host, port, name=f"swarm replay {log.name}", time_range=(playback.start_ns, playback.end_ns))
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda signum, frame: stop.set())
+    pace = "as fast as it can" if rate == 0 else f"at {rate:g}x the recorded pace"
+    start = f" from step {seek}" if seek is not None else ""
+    say = lambda line: print(line, file=sys.stderr, flush=True)  # noqa: E731
+    try:
+        n = playback.play(
+            server,
+            stop=stop,
+            waiting=lambda: say(f"replay: {log}, {len(playback.steps)} steps, served at {server.url}{start} {pace} once Foxglove connects (Open connection -> Foxglove WebSocket; Ctrl-C to stop)"),
+            idle=lambda: say("replay: end of the recording; still serving its last frame (Ctrl-C to stop)"),
+        )
+    finally:
+        server.close()
+    print(f"replay: {n} scenes served")
     return 0
 
 
@@ -162,13 +211,18 @@ def add_parsers(sub: Any) -> None:
     p.add_argument("log", type=Path, help="run.mcap")
     p.add_argument("--check", action="store_true", help="re-derive every recorded target from the recorded inputs")
     p.add_argument("--publish", action="store_true", help="put every recorded message back on the bus, liveliness as tokens (all but the recorder's own)")
-    p.add_argument("--rate", type=float, default=1.0, help="with --publish: 1 = recorded pace, 0 = as fast as possible")
+    p.add_argument("--rate", type=float, default=1.0, help="with --publish or --view: 1 = recorded pace, 0 = as fast as possible")
     p.add_argument("--topics", action="append", metavar="KEYEXPR", help="with --publish: only these key expressions (repeatable)")
     p.add_argument("--start", type=float, metavar="S", help="with --publish: skip the first S seconds")
     p.add_argument("--end", type=float, metavar="S", help="with --publish: stop S seconds after the first message")
     p.add_argument("--wait-for", default="", metavar="ROLES", help="with --publish: roles to see (liveliness) before starting, e.g. 'recorder'")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.add_argument("--export-foxglove", type=Path, metavar="OUT", help="write OUT.mcap with JSON channels Foxglove displays")
+    p.add_argument(
+        "--view", nargs="?", const=VIEW_DEFAULT, metavar="HOST:PORT",
+        help=f"serve the recording to Foxglove (WebSocket) at --rate, seekable (default address {VIEW_DEFAULT})",
+    )  # fmt: skip
+    p.add_argument("--seek", type=int, metavar="STEP", help="with --view: start at this step")
     add_transport_arguments(p)
     p.set_defaults(run_id=None)
 
@@ -197,6 +251,8 @@ def dispatch(args: argparse.Namespace) -> int:
             as_json=args.json,
             export_foxglove=args.export_foxglove,
             transport=transport_options(args) if args.publish else None,
+            view=args.view,
+            seek=args.seek,
         )
     report_main(args.log, out=args.out, animate=args.animate)
     return 0

@@ -217,7 +217,7 @@ _MAX_SEED = 2**63 - 1
 _MAX_TEXT = 1 << 20  # bytes of scenario TOML
 _ID = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
-RESERVED_IDS = frozenset({"coordinator", "recorder", "launcher", "router", "replay", "ca"})  # names of the run's other processes and certificates
+RESERVED_IDS = frozenset({"coordinator", "recorder", "launcher", "router", "replay", "viewer", "ca"})  # names of the run's other processes and certificates
 _LIMITS = {"iterations": 10_000_000, "L": 1001, "N": 100_000, "T_h": 1_000_000, "hybrid_spsa_steps": 10_000_000}
 
 

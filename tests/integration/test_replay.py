@@ -158,56 +158,6 @@ def test_report_writes_a_figure_from_mcap_and_from_summary(cli, convex150, tmp_p
         assert width > 1000 and height > 500
 
 
-def _official(name):
-    """Foxglove's own definition of a message, from the foxglove-sdk package (protobuf descriptors)."""
-    import warnings
-
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", DeprecationWarning)
-        import foxglove.messages as fm
-    from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
-
-    fds = descriptor_pb2.FileDescriptorSet.FromString(bytes(getattr(fm, name.split(".")[1]).get_schema().data))
-    pool = descriptor_pool.DescriptorPool()
-    for f in fds.file:
-        pool.Add(f)
-    desc = pool.FindMessageTypeByName(name)
-    return desc, message_factory.GetMessageClass(desc)
-
-
-def _to_protobuf_json(obj):
-    """Foxglove JSON writes time as {sec, nsec}; protobuf's JSON mapping wants RFC 3339 / '1.5s'."""
-    import datetime
-
-    if isinstance(obj, dict):
-        if set(obj) == {"sec", "nsec"}:
-            return {"__time__": obj}
-        return {k: _to_protobuf_json(v) for k, v in obj.items()}
-    if isinstance(obj, list):
-        return [_to_protobuf_json(v) for v in obj]
-    return obj
-
-
-def _fix_times(obj, desc):
-    import datetime
-
-    out = {}
-    for k, v in obj.items():
-        field = desc.fields_by_name[k]  # KeyError: a field Foxglove does not define
-        if isinstance(v, dict) and "__time__" in v:
-            t = v["__time__"]
-            if field.message_type.full_name == "google.protobuf.Timestamp":
-                v = datetime.datetime.fromtimestamp(t["sec"], datetime.timezone.utc).strftime("%Y-%m-%dT%H:%M:%S") + f".{t['nsec']:09d}Z"
-            else:
-                v = f"{t['sec']}.{t['nsec']:09d}s"
-        elif isinstance(v, dict):
-            v = _fix_times(v, field.message_type)
-        elif isinstance(v, list) and field.message_type is not None:
-            v = [_fix_times(x, field.message_type) for x in v]
-        out[k] = v
-    return out
-
-
 def _schema_fields(schema):
     return set(schema.get("properties", {}))
 
@@ -216,35 +166,44 @@ def test_foxglove_export_validates_against_the_official_schemas(cli, convex150, 
     import json
 
     import jsonschema
-    from google.protobuf import json_format
+
+    from _foxglove import official, parse_official
 
     _, out = convex150
     fox = tmp_path / "foxglove.mcap"
     res = cli.run("replay", str(out / "run.mcap"), "--export-foxglove", str(fox))
     assert res.returncode == 0, res.stderr
-    desc, cls = _official("foxglove.SceneUpdate")
+    desc, _ = official("foxglove.SceneUpdate")
     with open(fox, "rb") as f:
         reader = make_reader(f)
         counts = {}
+        steps = []
         for schema, channel, message in reader.iter_messages():
             counts[channel.topic] = counts.get(channel.topic, 0) + 1
             assert channel.message_encoding == "json" and schema.encoding == "jsonschema"
             registered = json.loads(schema.data)
             msg = json.loads(message.data)
             jsonschema.validate(msg, registered)
-            if channel.topic == "/scene":
+            if channel.topic in ("/scene", "/explored"):
                 assert schema.name == "foxglove.SceneUpdate"
                 # Our registered schema has exactly Foxglove's fields, at every level we use ...
                 assert _schema_fields(registered) == {f.name for f in desc.fields}
                 ent_desc = desc.fields_by_name["entities"].message_type
                 assert _schema_fields(registered["properties"]["entities"]["items"]) == {f.name for f in ent_desc.fields}
                 # ... and the message parses strictly into Foxglove's own definition.
-                json_format.ParseDict(_fix_times(_to_protobuf_json(msg), desc), cls(), ignore_unknown_fields=False)
+                parse_official(msg, "foxglove.SceneUpdate")
+            if channel.topic == "/scene":
                 robots = [e for e in msg["entities"] if e["id"].startswith("robot/")]
-                assert len(robots) == 4 and all(e["spheres"] and e["texts"] and e["lines"] for e in robots)
-            else:
-                assert channel.topic == "/coverage" and set(msg) >= {"timestamp", "value"}
-    assert counts == {"/scene": 150, "/coverage": 150}
+                assert len(robots) == 4 and all(e["spheres"] and e["texts"] and len(e["lines"]) == 2 for e in robots)  # polygon and range circle
+                assert {e["id"] for e in msg["entities"]} >= {"map", "coverage"}
+            elif channel.topic == "/events":
+                assert schema.name == "foxglove.Log"
+                parse_official(msg, "foxglove.Log")
+            elif channel.topic == "/coverage":
+                assert set(msg) == {"timestamp", "value", "step", "robots"}
+                steps.append(msg["step"])
+    assert counts["/scene"] == counts["/coverage"] == 150 and steps == list(range(150))
+    assert 15 <= counts["/explored"] <= 16 and counts["/events"] >= 10  # every 10th step and the last; ready, done, ...
 
 
 def test_replay_summary_reads_like_mcap_info(cli, convex150):
