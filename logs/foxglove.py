@@ -245,7 +245,7 @@ def text(x: float, y: float, z: float, label: str, rgb: Sequence[float]) -> dict
     return {"pose": _pose(x, y, z), "billboard": True, "font_size": 14.0, "scale_invariant": True, "color": _rgba(rgb), "text": label}
 
 
-def arrow(start: Sequence[float], end: Sequence[float], rgb: Sequence[float], *, z: float = 0.05) -> dict[str, Any] | None:
+def arrow(start: Sequence[float] | np.ndarray, end: Sequence[float] | np.ndarray, rgb: Sequence[float], *, z: float = 0.05) -> dict[str, Any] | None:
     """An arrow from ``start`` to ``end`` (metres), or None if they (nearly) coincide."""
     dx, dy = float(end[0]) - float(start[0]), float(end[1]) - float(start[1])
     length = float(np.hypot(dx, dy))

@@ -37,6 +37,8 @@ import shapely
 from shapely.geometry import Polygon
 from shapely.geometry.base import BaseGeometry
 
+from foxglove.websocket import ServerListener
+
 from logs import foxglove as fx
 from logs.reader import Recorded, Recording
 from logs.replay import scenario_of
@@ -234,7 +236,7 @@ def _schema_bytes(name: str) -> bytes:
     return json.dumps(fx.SCHEMAS[name]).encode()
 
 
-class _Listener:
+class _Listener(ServerListener):
     """The server's callbacks (on its own threads), handed to whoever set them on the server."""
 
     def __init__(self, server: FoxgloveServer) -> None:
@@ -314,20 +316,25 @@ class LiveView:
         until_done: bool = False,
         say: Callable[[str], None] | None = None,
         url: str = "",
+        queue_size: int = QUEUE,
     ) -> None:
         self.bus, self.sink, self.run_id, self.url = bus, sink, run, url
         self.model = ViewModel(team)
         self.clock = clock or SystemClock()
         self.max_hz, self.explored_every, self.until_done = max_hz, explored_every, until_done
         self.say = say
-        self.queue: deque[tuple[str, bytes, int]] = deque(maxlen=QUEUE)
+        self.queue: deque[tuple[str, bytes, int]] = deque(maxlen=queue_size)
         self.overflow = 0  # samples dropped because the viewer was behind
         self.scenes = 0  # scenes drawn
         self._wake = threading.Event()
         self._stop = threading.Event()
         self._again = threading.Event()  # a client subscribed: send it the current state
         if isinstance(sink, FoxgloveServer):
-            sink.subscribed = lambda topic: (self._again.set(), self._wake.set())
+            sink.subscribed = self._subscribed
+
+    def _subscribed(self, topic: str) -> None:
+        self._again.set()
+        self._wake.set()
 
     def stop(self) -> None:
         self._stop.set()
@@ -335,7 +342,7 @@ class LiveView:
 
     def _push(self, key: str, payload: bytes) -> None:
         # On the transport's thread: append and return. A full deque drops its oldest.
-        if len(self.queue) == QUEUE:
+        if len(self.queue) == self.queue.maxlen:
             self.overflow += 1
         self.queue.append((key, payload, self.clock.now_ns()))
         self._wake.set()
@@ -364,16 +371,16 @@ class LiveView:
                     self._again.clear()
                     for out in self.model.intro(self._t()):
                         self.sink.log(*out)
-                    if (ex := self.model.explored(self._t(), again=True)) is not None:
-                        self.sink.log(*ex)
+                    if (again := self.model.explored(self._t(), again=True)) is not None:
+                        self.sink.log(*again)
                     drawn_step = -2  # draw the scene now
                 if self.model.step > drawn_step and (final or now - last_scene >= 1.0 / self.max_hz or drawn_step == -2):
                     self.sink.log(*self.model.scene(self._t()))
                     self.scenes += 1
                     drawn_step, last_scene = self.model.step, now
                 if final or now - last_explored >= self.explored_every:
-                    if (out := self.model.explored(self._t())) is not None:
-                        self.sink.log(*out)
+                    if (ex := self.model.explored(self._t())) is not None:
+                        self.sink.log(*ex)
                     last_explored = now
                 if self.model.step > drawn_step:
                     self._wake.set()  # a scene is due: come back for it without waiting for a message

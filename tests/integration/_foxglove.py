@@ -72,7 +72,8 @@ class FoxgloveClient:
         deadline = time.monotonic() + timeout
         while True:  # the server may not be up yet
             try:
-                self.ws = connect(url, subprotocols=SUBPROTOCOLS, open_timeout=5, max_size=None, **({} if read else {"max_queue": 1}))
+                # Entered like `with connect(...) as ws` (websockets >= 17.1 warns otherwise); close() leaves it.
+                self.ws = connect(url, subprotocols=SUBPROTOCOLS, open_timeout=5, max_size=None, **({} if read else {"max_queue": 1})).__enter__()
                 break
             except (OSError, TimeoutError) as exc:
                 if time.monotonic() > deadline:
@@ -128,4 +129,4 @@ class FoxgloveClient:
         return out
 
     def close(self) -> None:
-        self.ws.close()
+        self.ws.__exit__(None, None, None)
