@@ -40,6 +40,10 @@ def replay_main(
         raise SwarmError(f"{' and '.join(chosen)}: choose one")
     if seek is not None and view is None:
         raise SwarmError("--seek needs --view (it is where the view starts)")
+    if view is not None:
+        from swarm.app.common import parse_hostport
+
+        parse_hostport(view, "--view")  # before the recording is read
     if not chosen:
         # Only the summary: one pass over a stream, so a long run's messages are never all in memory.
         stream = stream_recording(log)

@@ -187,3 +187,20 @@ def test_the_layout_file_is_the_one_the_code_describes_and_every_panel_shows_a_s
     assert {p.split("!")[0] for p in panels} == {"3D", "Plot", "RosOut"}
     assert set(panels["3D!swarm"]["topics"]) <= set(fx.TOPICS) and panels["3D!swarm"]["followTf"] == fx.FRAME
     assert panels["Plot!coverage"]["paths"][0]["value"] == "/coverage.value" and panels["RosOut!events"]["topicToRender"] == "/events"
+
+
+def test_a_viewer_address_that_is_taken_or_malformed_is_refused_before_anything_starts(tmp_path, capsys):
+    import socket
+
+    from swarm.app.cli import main
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        port = s.getsockname()[1]
+        assert main(["run", "convex", "--view", f"127.0.0.1:{port}", "--out", str(tmp_path / "a")]) == 2
+        assert f"--view 127.0.0.1:{port}: cannot listen there" in capsys.readouterr().err
+    assert not (tmp_path / "a").exists()
+    for argv in (["run", "convex", "--view", "localhost"], ["view", "--serve", "127.0.0.1:99999"], ["replay", "x.mcap", "--view", ":80"]):
+        assert main(argv) == 2
+        assert "expected HOST:PORT" in capsys.readouterr().err
