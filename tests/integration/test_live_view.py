@@ -22,8 +22,13 @@ def _sim_J(cli, tmp_path, scenario, steps, seed):
     return json.loads((out / "summary.json").read_text())["J"]
 
 
-def _check_official(received):
+def _check_official(received, client):
+    """Every message fits the schema its channel advertised, and Foxglove's own definition where it has one."""
+    import jsonschema
+
+    advertised = {t: json.loads(ch["schema"]) for t, ch in client.channels.items()}
     for topic, _, msg in received:
+        jsonschema.validate(msg, advertised[topic])
         if topic in ("/scene", "/explored"):
             parse_official(msg, "foxglove.SceneUpdate")
         elif topic == "/events":
@@ -54,7 +59,7 @@ def test_a_foxglove_client_watches_a_live_run_which_the_view_does_not_change(cli
         "/events": ("foxglove.Log", "jsonschema", "json"),
         "/coverage": ("swarm.Coverage", "jsonschema", "json"),
     }
-    _check_official(got)
+    _check_official(got, client)
     by_topic = {t: [m for topic, _, m in got if topic == t] for t in TOPICS}
     steps = [m["step"] for m in by_topic["/coverage"]]
     assert steps == sorted(set(steps)) and steps[-1] == STEPS - 1 and len(steps) >= STEPS - 20, steps  # advancing, one per step once connected
@@ -85,7 +90,7 @@ def test_swarm_view_attaches_to_a_running_swarm_without_the_map(cli, tmp_path):
     finally:
         client.close()
     assert run.wait(180) == 0, run.stderr
-    _check_official(got)
+    _check_official(got, client)
     steps = [m["step"] for topic, _, m in got if topic == "/coverage"]
     assert steps and steps[-1] >= 30 and steps == sorted(set(steps))
     scenes = [m for topic, _, m in got if topic == "/scene"]
@@ -106,7 +111,7 @@ def test_replay_view_plays_a_recording_from_the_step_asked(cli, convex150):
         got = client.collect(lambda topic, msg: topic == "/coverage" and msg["step"] == 149, timeout=90)
     finally:
         client.close()
-    _check_official(got)
+    _check_official(got, client)
     steps = [m["step"] for topic, _, m in got if topic == "/coverage"]
     assert steps == list(range(100, 150)), steps  # from the step asked, every step, in order
     J = json.loads((out / "summary.json").read_text())["J"]
