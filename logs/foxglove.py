@@ -195,7 +195,7 @@ def _rgba(rgb: Sequence[float], a: float = 1.0) -> dict[str, float]:
 
 def _points(xy: np.ndarray, z: float) -> list[dict[str, float]]:
     # Millimetres are plenty for a view, and keep a frame of a few hundred polygons small.
-    return [{"x": round(float(px), 3), "y": round(float(py), 3), "z": z} for px, py in np.asarray(xy, dtype=float)]
+    return [{"x": px, "y": py, "z": z} for px, py in np.round(np.asarray(xy, dtype=float), 3).tolist()]
 
 
 def loop(points: np.ndarray, rgb: Sequence[float], *, z: float = 0.0, thickness: float = 0.05, a: float = 1.0) -> dict[str, Any]:

@@ -376,6 +376,8 @@ class LiveView:
                     drawn_step = -2  # draw the scene now
                 if self.model.step > drawn_step and (final or now - last_scene >= 1.0 / self.max_hz or drawn_step == -2):
                     self.sink.log(*self.model.scene(self._t()))
+                    if isinstance(self.sink, FoxgloveServer):
+                        self.sink.time(self._t())  # the server advertises Time: the app's clock is the run's
                     self.scenes += 1
                     drawn_step, last_scene = self.model.step, now
                 if final or now - last_explored >= self.explored_every:

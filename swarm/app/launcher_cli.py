@@ -240,6 +240,8 @@ def view_main(args: argparse.Namespace) -> int:
     run_id = check_run_id(args.run_id)
     team = ViewTeam.of(scenario_from_args(args), source=args.scenario) if args.scenario else None
     opts = transport_options(args)
+    if host not in ("127.0.0.1", "localhost", "::1"):
+        print(f"viewer: warning: serving on {host}:{port}, beyond loopback: anyone who reaches it can watch the run (read-only; the WebSocket is not encrypted)", file=sys.stderr, flush=True)
     server = FoxgloveServer(host, port, name=f"swarm {run_id}")
     try:
         with ZenohBus(opts) as bus:
