@@ -24,6 +24,7 @@ so in the event log.
 from __future__ import annotations
 
 import json
+import math
 import threading
 import time
 from collections import Counter, deque
@@ -53,6 +54,7 @@ from transport.messages import Event, RobotState, Targets, decode
 __all__ = ["ViewTeam", "ViewModel", "Sink", "MemorySink", "FoxgloveServer", "LiveView", "Playback", "export_foxglove", "QUEUE"]
 
 QUEUE = 100_000  # samples waiting for the viewer; beyond this the oldest is dropped
+_MOVED = 0.1  # metres a robot moves before its polygon adds to the explored region again
 _COVERED = (0.3, 0.6, 1.0)
 _EXPLORED = (0.45, 0.75, 0.45)
 _WALL = (0.1, 0.1, 0.1)
@@ -99,6 +101,8 @@ class ViewModel:
         self._drawn: set[str] = set()  # robot entities the client has
         self._seen: BaseGeometry = Polygon()
         self._pending: list[Polygon] = []  # polygons not yet merged into _seen
+        self._version = self._sent = 0  # of _seen: merged, and last sent
+        self._added: dict[str, tuple[float, float]] = {}  # pose of each robot's polygon merged last
         self._map: dict[str, Any] | None = None
 
     def _index(self, rid: str) -> int:
@@ -129,9 +133,13 @@ class ViewModel:
                 return []
             self.states[msg.robot_id] = msg
             self._index(msg.robot_id)
-            poly = as_polygon(msg.polygon)
-            if not poly.is_empty:
-                self._pending.append(poly if poly.is_valid else shapely.make_valid(poly))
+            last = self._added.get(msg.robot_id)
+            if last is None or math.dist(last, msg.pose) >= _MOVED:
+                # A robot that stands still sees nothing new (but noise): its polygon is not merged again.
+                poly = as_polygon(msg.polygon)
+                if not poly.is_empty:
+                    self._pending.append(poly if poly.is_valid else shapely.make_valid(poly))
+                    self._added[msg.robot_id] = msg.pose
             return []
         if isinstance(msg, Targets):
             if msg.step < self.step:
@@ -204,14 +212,21 @@ class ViewModel:
         self._drawn = set(shown)
         return (fx.SCENE_TOPIC, {"deletions": [fx.deletion(f"robot/{rid}", t_ns) for rid in gone], "entities": entities}, t_ns)
 
+    def merge(self) -> None:
+        """Fold the polygons reported since the last call into the explored region."""
+        if self._pending:
+            merged = shapely.union_all([self._seen, *self._pending])
+            self._seen = merged.simplify(0.01, preserve_topology=True)  # bounded detail on long runs
+            self._pending = []
+            self._version += 1
+
     def explored(self, t_ns: int, *, again: bool = False) -> Out | None:
-        """The ``/explored`` update: the union of every polygon reported so far; None if unchanged
-        (unless ``again``: for a client that just subscribed)."""
-        if not self._pending and not (again and not self._seen.is_empty):
+        """The ``/explored`` update: the union of every polygon reported so far; None if the
+        client has it already (unless ``again``: for a client that just subscribed)."""
+        self.merge()
+        if self._seen.is_empty or (self._version == self._sent and not again):
             return None
-        merged = shapely.union_all([self._seen, *self._pending])
-        self._seen = merged.simplify(0.01, preserve_topology=True)  # bounded detail on long runs
-        self._pending = []
+        self._sent = self._version
         ent = fx.entity("explored", t_ns, triangles=fx.fill(self._seen, _EXPLORED, z=-0.01, a=0.25), lines=fx.outline(self._seen, _EXPLORED, z=-0.01, a=0.8))
         return (fx.EXPLORED_TOPIC, {"deletions": [], "entities": [ent]}, t_ns)
 
@@ -220,6 +235,10 @@ class Sink(Protocol):
     """Where a viewer's messages go: a Foxglove server, a file, a list in a test."""
 
     def log(self, topic: str, message: dict[str, Any], log_time: int) -> None: ...
+
+    def wanted(self, topic: str) -> bool:
+        """Whether anyone reads ``topic`` now (a scene nobody watches is not drawn)."""
+        ...
 
 
 class MemorySink:
@@ -230,6 +249,9 @@ class MemorySink:
 
     def log(self, topic: str, message: dict[str, Any], log_time: int) -> None:
         self.messages.append((topic, message, log_time))
+
+    def wanted(self, topic: str) -> bool:
+        return True
 
 
 def _schema_bytes(name: str) -> bytes:
@@ -289,6 +311,9 @@ class FoxgloveServer:
 
     def log(self, topic: str, message: dict[str, Any], log_time: int) -> None:
         self._channels[topic].log(json.dumps(message).encode(), log_time=max(0, int(log_time)))
+
+    def wanted(self, topic: str) -> bool:
+        return bool(self._channels[topic].has_sinks())  # a client subscribed to it
 
     def time(self, t_ns: int) -> None:
         self.server.broadcast_time(max(0, int(t_ns)))
@@ -374,14 +399,19 @@ class LiveView:
                     if (again := self.model.explored(self._t(), again=True)) is not None:
                         self.sink.log(*again)
                     drawn_step = -2  # draw the scene now
-                if self.model.step > drawn_step and (final or now - last_scene >= 1.0 / self.max_hz or drawn_step == -2):
+                due = self.model.step > drawn_step and (final or now - last_scene >= 1.0 / self.max_hz or drawn_step == -2)
+                if due and not self.sink.wanted(fx.SCENE_TOPIC):
+                    drawn_step = self.model.step  # nobody watches: nothing to draw
+                elif due:
                     self.sink.log(*self.model.scene(self._t()))
                     if isinstance(self.sink, FoxgloveServer):
                         self.sink.time(self._t())  # the server advertises Time: the app's clock is the run's
                     self.scenes += 1
                     drawn_step, last_scene = self.model.step, now
                 if final or now - last_explored >= self.explored_every:
-                    if (ex := self.model.explored(self._t())) is not None:
+                    if not self.sink.wanted(fx.EXPLORED_TOPIC):
+                        self.model.merge()  # kept up to date for whoever subscribes later
+                    elif (ex := self.model.explored(self._t())) is not None:
                         self.sink.log(*ex)
                     last_explored = now
                 if self.model.step > drawn_step:
