@@ -13,9 +13,9 @@ import pytest
 class Proc:
     """A `python -m swarm ...` child whose output is collected as it comes."""
 
-    def __init__(self, args: list[str], cwd: Path | None, env: dict[str, str] | None = None) -> None:
+    def __init__(self, args: list[str], cwd: Path | None, env: dict[str, str] | None = None, prefix: list[str] | None = None) -> None:
         self.popen = subprocess.Popen(
-            [sys.executable, "-m", "swarm", *args],
+            [*(prefix or []), sys.executable, "-m", "swarm", *args],  # prefix: e.g. 'ip netns exec NS' (it execs: same pid)
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
             text=True,
@@ -74,8 +74,8 @@ class Cli:
     def __init__(self) -> None:
         self.procs: list[Proc] = []
 
-    def start(self, *args: str, cwd: Path | None = None, env: dict[str, str] | None = None) -> Proc:
-        p = Proc(list(args), cwd, env)
+    def start(self, *args: str, cwd: Path | None = None, env: dict[str, str] | None = None, prefix: list[str] | None = None) -> Proc:
+        p = Proc(list(args), cwd, env, prefix)
         self.procs.append(p)
         return p
 

@@ -1,0 +1,105 @@
+"""A swarm across hosts: four Linux network namespaces on one bridge, talking through a router.
+
+    router   10.231.0.1   swarm router --listen tcp/10.231.0.1:7447
+    a        10.231.0.2   robots r1, r2
+    b        10.231.0.3   robots r3, r4
+    control  10.231.0.4   coordinator and recorder
+
+Every process is a Zenoh peer that connects to the router (and listens on its own
+host's address, so the peers also link to each other directly). Only addresses
+inside the namespaces made here are used.
+"""
+
+import json
+import time
+
+import pytest
+from _netns import Hosts, available
+
+from logs.reader import read_recording
+from logs.replay import parse_run
+from swarm.app.launcher import summary_from_recording
+from swarm.domain.scenario import load_scenario
+
+pytestmark = pytest.mark.skipif(available() is not None, reason=str(available()))
+
+ROBOTS = {"a": ["r1", "r2"], "b": ["r3", "r4"]}
+LEASE = ["--lease-ms", "1000"]  # a host cut off for 2 s is declared gone well within it
+
+
+@pytest.fixture(scope="module")
+def hosts():
+    h = Hosts(["router", "a", "b", "control"])
+    try:
+        yield h
+    finally:
+        h.close()
+
+
+def _router(hosts):
+    return f"tcp/{hosts.addr['router']}:7447"
+
+
+def _swarm(cli, hosts, run_id, iterations, out):
+    """The router (if not up yet), then recorder, coordinator and robots, each on its host."""
+    common = ["convex", "--run-id", run_id, "--iterations", str(iterations), "--seed", "1", "--connect", _router(hosts), *LEASE]
+
+    def on(host):
+        return ["--listen", f"tcp/{hosts.addr[host]}:0"]
+
+    recorder = cli.start("record", *common, *on("control"), "--out", str(out), "--until-done", "4", prefix=hosts.prefix("control"))
+    coordinator = cli.start("coordinator", *common, *on("control"), "--wait-for", "recorder", prefix=hosts.prefix("control"))
+    robots = [
+        cli.start("robot", *common, *on(host), "--id", rid, "--wait-for", "coordinator,recorder", prefix=hosts.prefix(host)) for host, ids in ROBOTS.items() for rid in ids
+    ]
+    return recorder, coordinator, robots
+
+
+@pytest.fixture(scope="module")
+def router(hosts):
+    from conftest import Cli
+
+    c = Cli()
+    proc = c.start("router", "--listen", _router(hosts), *LEASE, prefix=hosts.prefix("router"))
+    proc.wait_for_output("zenoh router listening", 30)
+    try:
+        yield proc
+    finally:
+        c.reap()
+
+
+def _sim_J(cli, tmp_path, iterations):
+    res = cli.run("sim", "convex", "--iterations", str(iterations), "--seed", "1", "--out", str(tmp_path / "sim"), "--quiet")
+    assert res.returncode == 0, res.stderr
+    return json.loads((tmp_path / "sim" / "summary.json").read_text())["J"]
+
+
+def test_a_swarm_across_three_hosts_and_a_router_equals_swarm_sim(cli, hosts, router, tmp_path):
+    out = tmp_path / "run.mcap"
+    recorder, coordinator, robots = _swarm(cli, hosts, "hosts1", 120, out)
+    for p in [coordinator, *robots, recorder]:
+        assert p.wait(120) == 0, p.stderr + p.stdout
+    J = summary_from_recording(out, load_scenario("convex").replace(iterations=120, seed=1))["J"]
+    assert J == _sim_J(cli, tmp_path, 120)
+
+
+def test_a_host_cut_off_for_two_seconds_loses_its_robots_which_rejoin(cli, hosts, router, tmp_path):
+    out = tmp_path / "run.mcap"
+    recorder, coordinator, robots = _swarm(cli, hosts, "hosts2", 300, out)
+    coordinator.wait_for_output("coordinator: step", 60)  # it says its progress every few seconds once it steps
+    hosts.link("a", up=False)
+    time.sleep(2.0)
+    hosts.link("a", up=True)
+    for p in [coordinator, *robots, recorder]:
+        assert p.wait(180) == 0, p.stderr + p.stdout
+    log = parse_run(read_recording(out))
+    assert log.steps == list(range(300))  # the run completed
+    events = [(e.kind, e.robot_id, e.step) for e in log.events if e.source == "coordinator" and e.kind in ("lost", "joined", "stale")]
+    for rid in ROBOTS["a"]:
+        lost = [k for kind, r, k in events if r == rid and kind in ("lost", "stale")]
+        joined = [k for kind, r, k in events if r == rid and kind == "joined"]
+        assert lost and joined and joined[0] > lost[0], events  # lost when cut off, back after
+        assert all(rid in log.targets[k].robot_ids for k in range(joined[0], 300))  # and in the team to the end
+    assert not [e for e in events if e[1] in ROBOTS["b"]], events  # host b was never cut off
+    back = max(k for kind, r, k in events if kind == "joined")
+    assert back < 300
