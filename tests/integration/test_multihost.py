@@ -6,8 +6,10 @@
     control  10.231.0.4   coordinator and recorder
 
 Every process is a Zenoh peer that connects to the router (and listens on its own
-host's address, so the peers also link to each other directly). Only addresses
-inside the namespaces made here are used.
+host's address, so the peers also link to each other directly), over mutual TLS
+with one certificate per process naming the four addresses, as the README's
+"Across machines" recipe does. Only addresses inside the namespaces made here
+are used.
 """
 
 import json
@@ -36,16 +38,25 @@ def hosts():
         h.close()
 
 
+@pytest.fixture(scope="module")
+def certs(hosts, tmp_path_factory):
+    from swarm.app.certs import generate
+
+    d = tmp_path_factory.mktemp("certs")
+    generate(d, [r for ids in ROBOTS.values() for r in ids], hosts=list(hosts.addr.values()))
+    return ["--secure", str(d)]
+
+
 def _router(hosts):
-    return f"tcp/{hosts.addr['router']}:7447"
+    return f"tls/{hosts.addr['router']}:7447"
 
 
-def _swarm(cli, hosts, run_id, iterations, out):
-    """The router (if not up yet), then recorder, coordinator and robots, each on its host."""
-    common = ["convex", "--run-id", run_id, "--iterations", str(iterations), "--seed", "1", "--connect", _router(hosts), *LEASE]
+def _swarm(cli, hosts, certs, run_id, iterations, out):
+    """Recorder, coordinator and robots, each on its host."""
+    common = ["convex", "--run-id", run_id, "--iterations", str(iterations), "--seed", "1", "--connect", _router(hosts), *LEASE, *certs]
 
     def on(host):
-        return ["--listen", f"tcp/{hosts.addr[host]}:0"]
+        return ["--listen", f"tls/{hosts.addr[host]}:0"]
 
     recorder = cli.start("record", *common, *on("control"), "--out", str(out), "--until-done", "4", prefix=hosts.prefix("control"))
     coordinator = cli.start("coordinator", *common, *on("control"), "--wait-for", "recorder", prefix=hosts.prefix("control"))
@@ -56,11 +67,12 @@ def _swarm(cli, hosts, run_id, iterations, out):
 
 
 @pytest.fixture(scope="module")
-def router(hosts):
+def router(hosts, certs):
     from conftest import Cli
 
     c = Cli()
-    proc = c.start("router", "--listen", _router(hosts), *LEASE, prefix=hosts.prefix("router"))
+    # Its run id is the one its access rules are for: one router per run here.
+    proc = c.start("router", "--listen", _router(hosts), *LEASE, *certs, "--run-id", "hosts", prefix=hosts.prefix("router"))
     proc.wait_for_output("zenoh router listening", 30)
     try:
         yield proc
@@ -74,18 +86,18 @@ def _sim_J(cli, tmp_path, iterations):
     return json.loads((tmp_path / "sim" / "summary.json").read_text())["J"]
 
 
-def test_a_swarm_across_three_hosts_and_a_router_equals_swarm_sim(cli, hosts, router, tmp_path):
+def test_a_swarm_across_three_hosts_and_a_router_equals_swarm_sim(cli, hosts, certs, router, tmp_path):
     out = tmp_path / "run.mcap"
-    recorder, coordinator, robots = _swarm(cli, hosts, "hosts1", 120, out)
+    recorder, coordinator, robots = _swarm(cli, hosts, certs, "hosts", 120, out)
     for p in [coordinator, *robots, recorder]:
         assert p.wait(120) == 0, p.stderr + p.stdout
     J = summary_from_recording(out, load_scenario("convex").replace(iterations=120, seed=1))["J"]
     assert J == _sim_J(cli, tmp_path, 120)
 
 
-def test_a_host_cut_off_for_two_seconds_loses_its_robots_which_rejoin(cli, hosts, router, tmp_path):
+def test_a_host_cut_off_for_two_seconds_loses_its_robots_which_rejoin(cli, hosts, certs, router, tmp_path):
     out = tmp_path / "run.mcap"
-    recorder, coordinator, robots = _swarm(cli, hosts, "hosts2", 300, out)
+    recorder, coordinator, robots = _swarm(cli, hosts, certs, "hosts", 300, out)
     coordinator.wait_for_output("coordinator: step", 60)  # it says its progress every few seconds once it steps
     hosts.link("a", up=False)
     time.sleep(2.0)
