@@ -32,6 +32,7 @@ def _main(argv: list[str] | None) -> int:
     sub = parser.add_subparsers(dest="which", required=True)
     p = sub.add_parser("runtime", help="swarm run vs swarm sim per-step time, and scaling with robot processes")
     p.add_argument("--robots", default="4,8,16,32,64", help="team sizes for the scaling runs (default 4,8,16,32,64)")
+    p.add_argument("--topologies", default="router,mesh", help="swarm run --topology of each scaling run (default router,mesh)")
     p.add_argument("--iterations", type=int, default=100, help="steps per run of the run-vs-sim scenarios (default 100)")
     p.add_argument("--scale-iterations", type=int, default=50, help="steps per scaling run (default 50)")
     p.add_argument("--startup-timeout", type=float, default=90.0, help="seconds from launch to the coordinator's ready (default 90)")
@@ -69,6 +70,7 @@ def _main(argv: list[str] | None) -> int:
 
         run(
             robots=[int(m) for m in args.robots.split(",") if m],
+            topologies=[t for t in args.topologies.split(",") if t],
             iterations=args.iterations,
             scale_iterations=args.scale_iterations,
             startup_timeout=args.startup_timeout,

@@ -97,7 +97,9 @@ def _signal_name(status: int | None) -> str:
     return f"exit status {status}"
 
 
-def _run_swarm(ref: str, sc: Scenario, out: Path, *, step_timeout: float, startup_timeout: float, secure: Path | None = None) -> dict[str, Any]:
+def _run_swarm(
+    ref: str, sc: Scenario, out: Path, *, step_timeout: float, startup_timeout: float, secure: Path | None = None, topology: str = "router"
+) -> dict[str, Any]:
     """One ``swarm run`` with /proc polling; never raises for a failed run, describes it instead."""
     iterations = sc.optimizer.iterations
     res: dict[str, Any] = {"ok": False, "out": str(out)}
@@ -117,7 +119,7 @@ def _run_swarm(ref: str, sc: Scenario, out: Path, *, step_timeout: float, startu
         res.setdefault("warnings", []).append(msg)
         print(f"  {sc.name}: launcher warning: {msg}", file=sys.stderr)
 
-    launcher = Launcher(ref, sc, out, step_timeout=step_timeout, startup_timeout=startup_timeout, progress=progress, warn=warn, secure=secure)
+    launcher = Launcher(ref, sc, out, step_timeout=step_timeout, startup_timeout=startup_timeout, progress=progress, warn=warn, secure=secure, topology=topology)
     t_launch_ns = time.time_ns()
     t0 = time.perf_counter()
     watch = ProcWatch(launcher)
@@ -171,16 +173,19 @@ def _sim(sc: Scenario) -> tuple[Any, float, float]:
     return sim, 1e3 * sim.loop_s / sc.optimizer.iterations, percentile(steps_ms, 50)
 
 
-def _measure(ref: str, sc: Scenario, out: Path, *, step_timeout: float, startup_timeout: float, retries: int = 1, secure_too: bool = False) -> dict[str, Any]:
+def _measure(
+    ref: str, sc: Scenario, out: Path, *, step_timeout: float, startup_timeout: float, retries: int = 1, secure_too: bool = False, topology: str = "router"
+) -> dict[str, Any]:
     """sim then run on the same scenario and seed, plus the breakdown; one retry if a child was killed from outside.
 
     secure_too: also the same run under mutual TLS and access control (``row["secure"]``).
+    topology: ``swarm run --topology`` (router: the hub routes, children are its clients; mesh: all peers).
     """
     t0 = time.perf_counter()
     sim, sim_ms, sim_median = _sim(sc)
     attempts = []
     for attempt in range(retries + 1):
-        dist = _run_swarm(ref, sc, out / f"attempt{attempt}", step_timeout=step_timeout, startup_timeout=startup_timeout)
+        dist = _run_swarm(ref, sc, out / f"attempt{attempt}", step_timeout=step_timeout, startup_timeout=startup_timeout, topology=topology)
         attempts.append(dist)
         killed = [e for e in dist.get("exited_early", []) if e["status"] is not None and e["status"] < 0]
         if dist["ok"] or not killed:
@@ -195,6 +200,7 @@ def _measure(ref: str, sc: Scenario, out: Path, *, step_timeout: float, startup_
     row: dict[str, Any] = {
         "scenario": sc.name,
         "robots": len(sc.robots),
+        "topology": topology,
         "processes": len(sc.robots) + 2,
         "iterations": sc.optimizer.iterations,
         "ok": dist["ok"],
@@ -221,7 +227,7 @@ def _measure(ref: str, sc: Scenario, out: Path, *, step_timeout: float, startup_
         from swarm.app.certs import generate
 
         certs = generate(out / "certs", list(sc.ids)).ca.parent
-        sec = _run_swarm(ref, sc, out / "secure", step_timeout=step_timeout, startup_timeout=startup_timeout, secure=certs)
+        sec = _run_swarm(ref, sc, out / "secure", step_timeout=step_timeout, startup_timeout=startup_timeout, secure=certs, topology=topology)
         if sec["ok"]:
             sb = breakdown(out / "secure" / "run.mcap", sc)
             row["secure"] = {"per_step_ms": sec["per_step_ms"], "per_step_ms_median": sb["wall_ms_median"], "startup_s": sec.get("startup_s"), "identical_J": sec["J"] == sim.J}
@@ -241,8 +247,12 @@ def run(
     step_timeout: float = 60.0,
     keep: str | None = None,
     command: str | None = None,
+    topologies: Sequence[str] = ("router", "mesh"),
 ) -> dict[str, Any]:
     """Measure everything and write ``out/runtime.json`` and ``out/runtime.md``."""
+    unknown = [t for t in topologies if t not in ("router", "mesh")]
+    if unknown or not topologies:
+        raise SystemExit(f"bench runtime: --topologies {','.join(topologies)}: each must be router or mesh")
     t_start = time.perf_counter()
     results: dict[str, Any] = {
         "machine": _machine(),
@@ -276,10 +286,11 @@ def run(
             path = work / f"scattered{m}.toml"
             path.write_text(scattered(m))
             sc = load_scenario(str(path)).replace(iterations=scale_iterations)
-            row = _measure(str(path), sc, work / f"scale{m}", step_timeout=step_timeout, startup_timeout=startup_timeout)
-            failed |= not row["ok"]
-            scale.append(row)
-            print(_line(row), file=sys.stderr)
+            for topology in topologies:
+                row = _measure(str(path), sc, work / f"scale{m}-{topology}", step_timeout=step_timeout, startup_timeout=startup_timeout, topology=topology)
+                failed |= not row["ok"]
+                scale.append(row)
+                print(_line(row), file=sys.stderr)
         results["scaling"] = scale
         floors += [_pingpong(spin=False), _pingpong(spin=True)]
         print(f"ping-pong again: {_floor_us(floors[2]):.0f} us, {_floor_us(floors[3]):.0f} us with a core kept busy", file=sys.stderr)
@@ -329,8 +340,8 @@ def _floor_us(pp: dict[str, Any]) -> float:
 
 def _line(row: dict[str, Any]) -> str:
     if not row["ok"]:
-        return f"{row['scenario']} ({row['robots']} robots): FAILED: {row['error']}"
+        return f"{row['scenario']} ({row['robots']} robots, {row.get('topology', 'mesh')}): FAILED: {row['error']}"
     return (
-        f"{row['scenario']} ({row['robots']} robots): sim {row['sim_per_step_ms']:.1f} ms/step, run {row['run_per_step_ms']:.1f} ms/step "
+        f"{row['scenario']} ({row['robots']} robots, {row.get('topology', 'mesh')}): sim {row['sim_per_step_ms']:.1f} ms/step, run {row['run_per_step_ms']:.1f} ms/step "
         f"(x{row['ratio']:.2f}), start-up {row['run_startup_s']:.1f} s, identical J: {row['identical_J']}"
     )

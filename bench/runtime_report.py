@@ -148,8 +148,8 @@ def markdown(results: dict[str, Any]) -> str:
             "for messages of 3 KiB or more, such as robot states) and every receiver maps the segments of its senders. PSS shares "
             "such pages out, so Σ PSS is the swarm's real footprint (children only; the shared-memory part in brackets).",
             "",
-            "| robots | processes | status | start-up s | sim ms/step median (mean) | run ms/step median (mean) | run / sim (medians) | CPU start-up (sys) | CPU loop (sys) | machine CPU start-up, loop | robot RSS MiB median (max) | robot PSS MiB | coordinator RSS / PSS MiB | recorder RSS / PSS MiB | Σ RSS GiB | Σ PSS GiB (shm) | threads / process |",
-            "|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+            "| robots | topology | processes | status | start-up s | sim ms/step median (mean) | run ms/step median (mean) | run / sim (medians) | CPU start-up (sys) | CPU loop (sys) | machine CPU start-up, loop | robot RSS MiB median (max) | robot PSS MiB | coordinator RSS / PSS MiB | recorder RSS / PSS MiB | Σ RSS GiB | Σ PSS GiB (shm) | threads / process |",
+            "|---:|---|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
         ]
         for r in scale:
             mem, cl = r["memory"], r.get("cpu_loop") or {}
@@ -158,7 +158,7 @@ def markdown(results: dict[str, Any]) -> str:
             if r.get("earlier_attempts"):
                 status += f" (after {len(r['earlier_attempts'])} failed attempt)"
             lines.append(
-                f"| {r['robots']} | {r['processes']} | {status} | {_f(r.get('run_startup_s'))} | "
+                f"| {r['robots']} | {r.get('topology', 'mesh')} | {r['processes']} | {status} | {_f(r.get('run_startup_s'))} | "
                 f"{r['sim_per_step_ms_median']:.1f} ({r['sim_per_step_ms']:.1f}) | "
                 f"{_f(r.get('run_per_step_ms_median'))} ({_f(r.get('run_per_step_ms'))}) | {_f(r.get('ratio_median'), '.2f')} | "
                 f"{_f(cs.get('cores_busy'), '.2f')} ({_f(100 * cs['sys_share'] if cs else None, '.0f')}%) | "
@@ -273,10 +273,15 @@ def _scaling_notes(results: dict[str, Any]) -> list[str]:
     cpus = results["machine"]["cpus"] or 1
     ok = [r for r in results.get("scaling", []) if r["ok"]]
     notes = []
-    if len(ok) >= 2:
-        a, b = ok[0], ok[-1]
+    by_topology: dict[str, list[dict[str, Any]]] = {}
+    for r in ok:
+        by_topology.setdefault(r.get("topology", "mesh"), []).append(r)
+    for topology, rows in by_topology.items():
+        if len(rows) < 2:
+            continue
+        a, b = rows[0], rows[-1]
         notes.append(
-            f"- From {a['robots']} to {b['robots']} robots (×{b['robots'] / a['robots']:g}): `swarm run` median step ×"
+            f"- {topology}: from {a['robots']} to {b['robots']} robots (×{b['robots'] / a['robots']:g}): `swarm run` median step ×"
             f"{b['run_per_step_ms_median'] / a['run_per_step_ms_median']:.1f}, `swarm sim` ×"
             f"{b['sim_per_step_ms_median'] / a['sim_per_step_ms_median']:.1f}, "
             f"start-up ×{b['run_startup_s'] / a['run_startup_s']:.1f}, Σ PSS ×{b['memory']['pss_peak_gib'] / a['memory']['pss_peak_gib']:.1f} "

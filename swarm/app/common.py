@@ -110,6 +110,10 @@ def add_transport_arguments(p: argparse.ArgumentParser, *, listen_default: str =
         "--secure", type=Path, metavar="DIR", help="mutual TLS and access control with the certificates in DIR (see 'swarm certs'); endpoints become tls/..."
     )
     g.add_argument(
+        "--mode", choices=("peer", "client"), default="peer",
+        help="Zenoh session mode: peer (default: links to every peer it learns of) or client (everything through the router or hub it connects to; listens nowhere)",
+    )  # fmt: skip
+    g.add_argument(
         "--lease-ms", type=int, default=None, metavar="MS",
         help="Zenoh link lease: a hung peer is declared gone after this long (default 2000; swarm run scales it with the team)",
     )  # fmt: skip
@@ -120,8 +124,12 @@ def add_transport_arguments(p: argparse.ArgumentParser, *, listen_default: str =
 _IDENTITY = {"coordinator": "coordinator", "record": "recorder", "router": "router", "replay": "replay", "view": "viewer"}
 
 
-def transport_options(args: argparse.Namespace, *, mode: str = "peer", identity: str | None = None) -> Any:
-    """The subcommand's :class:`ZenohOptions`; with ``--secure DIR`` as ``identity`` (default: by subcommand)."""
+def transport_options(args: argparse.Namespace, *, mode: str | None = None, identity: str | None = None) -> Any:
+    """The subcommand's :class:`ZenohOptions`; with ``--secure DIR`` as ``identity`` (default: by subcommand).
+
+    ``mode``: the Zenoh session mode (default ``--mode``: peer, or client, which listens nowhere).
+    """
+    mode = mode or getattr(args, "mode", None) or "peer"
     from transport.zenoh_bus import ZenohOptions
 
     if args.zenoh_config is not None and not args.zenoh_config.exists():
@@ -142,8 +150,12 @@ def transport_options(args: argparse.Namespace, *, mode: str = "peer", identity:
     lease = getattr(args, "lease_ms", None)
     if lease is not None and lease < 100:
         raise SwarmError(f"--lease-ms must be at least 100, got {lease}")
+    if mode == "client" and args.listen:
+        raise SwarmError("--mode client listens nowhere: drop --listen (it reaches the others through what it connects to)")
+    if mode == "client" and not args.connect:
+        raise SwarmError("--mode client needs --connect ENDPOINT (a router or swarm run's hub)")
     return ZenohOptions(
-        listen=args.listen or [listen_default],
+        listen=args.listen or ([] if mode == "client" else [listen_default]),
         connect=args.connect,
         mode=mode,
         config_file=args.zenoh_config,

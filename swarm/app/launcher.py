@@ -1,8 +1,10 @@
 """``swarm run``: start a recorder, a coordinator and one process per robot, then reap them.
 
 The launcher's own Zenoh session is the hub: it listens on
-``tcp/127.0.0.1:<port>``, every child listens on an ephemeral loopback port and
-connects to it, and the peers gossip into a full mesh. Children are started
+``tcp/127.0.0.1:<port>``. With ``topology="router"`` (the default) it is a Zenoh
+router and every child its client (listening nowhere); with ``"mesh"`` it is a
+peer, every child listens on an ephemeral loopback port and connects to it, and
+the peers gossip into a full mesh. Children are started
 with ``[sys.executable, "-m", ...]`` (spawn, never fork after Zenoh is open),
 each in its own session so a terminal Ctrl-C reaches only the launcher, which
 then stops them all: SIGINT, a bounded wait, SIGTERM, then SIGKILL with a
@@ -150,6 +152,7 @@ class Launcher:
     max_resumes: int = MAX_RESUMES
     resume_timeout: float = 15.0  # seconds for the recording to show a dead coordinator gone
     view: str | None = None  # HOST:PORT: a viewer process serves the run to Foxglove there
+    topology: str = "router"  # router: the hub routes, the children are its clients; mesh: peers linked to each other
     warn: Callable[[str], None] = field(default=lambda msg: print(f"swarm run: warning: {msg}", file=sys.stderr))
     children: list[Child] = field(default_factory=list)
     bus: ZenohBus | None = None
@@ -201,6 +204,8 @@ class Launcher:
             "--algorithm", sc.optimizer.algorithm,
         ]  # fmt: skip
         args += ["--lease-ms", str(self.lease_ms)]
+        if self.topology == "router":
+            args += ["--mode", "client"]
         if self.zenoh_config:
             args += ["--zenoh-config", str(self.zenoh_config)]
         if self.secure:
@@ -227,12 +232,15 @@ class Launcher:
         """Open the hub, start the recorder, then the coordinator and the robots; wait until ready."""
         self._old_handlers = _interrupt_on_termination()
         self.out.mkdir(parents=True, exist_ok=True)
+        router = self.topology == "router"
         self.bus = ZenohBus(
             ZenohOptions(
                 listen=[self.hub],
+                mode="router" if router else "peer",
                 config_file=self.zenoh_config,
                 lease_ms=self.lease_ms,
-                secure=SecureConfig.load(self.secure, "launcher", self.run_id) if self.secure else None,
+                # A routing hub relays everyone's messages: it needs the router's rights, not the launcher's.
+                secure=SecureConfig.load(self.secure, "router" if router else "launcher", self.run_id) if self.secure else None,
             )
         )
         self.bus.subscribe(keys.targets(self.run_id), self.inbox.callback("targets"))

@@ -54,6 +54,7 @@ def run_main(
     run_id: str | None = None,
     quiet: bool = False,
     view: str | None = None,
+    topology: str = "router",
 ) -> dict[str, Any]:
     """``swarm run``: the multi-process swarm; writes ``out/run.mcap`` and ``out/summary.json``.
 
@@ -97,7 +98,7 @@ def run_main(
     progress = Progress(label, enabled=not quiet)
     launcher = Launcher(
         scenario, sc, out, port=port, run_id=check_run_id(run_id) if run_id else "", step_timeout=step_timeout, zenoh_config=zenoh_config, secure=secure, progress=progress,
-        view=view,
+        view=view, topology=topology,
     )  # fmt: skip
     if not quiet:
         # What another process needs to join or record this run, before anything else.
@@ -305,6 +306,10 @@ def add_parsers(sub: Any) -> None:
         "--view", nargs="?", const=VIEW_DEFAULT, metavar="HOST:PORT",
         help=f"serve the run live to Foxglove (WebSocket) while it runs (default address {VIEW_DEFAULT}); see 'swarm view'",
     )  # fmt: skip
+    p.add_argument(
+        "--topology", choices=("router", "mesh"), default="router",
+        help="router (default): the hub is a Zenoh router and every process its client; mesh: every process a Zenoh peer linked to every other",
+    )  # fmt: skip
 
     p = sub.add_parser("robot", help="one robot agent process (simulated sensor and motion)")
     add_scenario_arguments(p)
@@ -362,6 +367,7 @@ def dispatch(args: argparse.Namespace) -> int:
             run_id=args.run_id,
             quiet=args.quiet,
             view=args.view,
+            topology=args.topology,
         )
         return 0
     handlers = {"robot": robot_main, "coordinator": coordinator_main, "record": record_main, "router": router_main, "view": view_main}

@@ -83,8 +83,8 @@ def test_a_robot_with_its_own_certificate_cannot_end_corrupt_or_cut_a_secure_run
     rogue = _rogue_r1(certs, run, hub)
     try:
         sub = rogue.declare_subscriber(keys.targets(run), on_targets)
-        # The whole mesh (launcher, recorder, coordinator, 4 robots) links to us, and the run is under way.
-        wait_until(lambda: len(list(rogue.info.peers_zid())) >= 7 or proc.poll() is not None, 120, "the rogue r1 to join the mesh")
+        # Linked to the hub, a Zenoh router that every process of the run is a client of, and the run is under way.
+        wait_until(lambda: len(list(rogue.info.routers_zid())) >= 1 or proc.poll() is not None, 120, "the rogue r1 to link to the hub")
         wait_until(lambda: (seen_steps and max(seen_steps) >= 5) or proc.poll() is not None, 120, "step 5")
         assert proc.poll() is None, proc.stderr
         with lock:

@@ -185,3 +185,24 @@ def test_run_says_its_run_id_hub_and_output_first_and_takes_a_run_id(cli, tmp_pa
     quiet = cli.run("run", "convex", "--iterations", "3", "--out", str(tmp_path / "Q"), "--quiet", timeout=180)
     assert quiet.returncode == 0 and quiet.stderr == "", quiet.stderr
     assert quiet.stdout.strip() == f"wrote {tmp_path / 'Q' / 'run.mcap'} and {tmp_path / 'Q' / 'summary.json'}"
+
+
+def test_a_full_mesh_of_peers_reproduces_sim_too(cli, tmp_path):
+    out = tmp_path / "mesh"
+    res = cli.run("run", "obstacles3", "--iterations", "60", "--seed", "3", "--topology", "mesh", "--out", str(out), "--quiet", timeout=240)
+    assert res.returncode == 0, res.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["J"] == simulate(load_scenario("obstacles3").replace(iterations=60, seed=3)).J
+    # The recorder's command line is in the file: peers here, clients of the hub by default.
+    from logs.reader import read_recording
+
+    command = json.loads(read_recording(out / "run.mcap").metadata["run"]["command"])
+    assert "--mode" not in command
+
+
+def test_by_default_every_child_is_a_client_of_the_hub(convex150):
+    from logs.reader import read_recording
+
+    _, out = convex150
+    command = json.loads(read_recording(out / "run.mcap").metadata["run"]["command"])
+    assert command[command.index("--mode") + 1] == "client" and "--listen" not in command

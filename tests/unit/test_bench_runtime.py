@@ -278,7 +278,7 @@ def test_markdown_is_generated_from_the_json_dict():
     assert md == runtime_report.markdown(json.loads(json.dumps(results)))  # only what the JSON holds
     assert "| convex | 4 | 4.00 | 3.90 | 6.22 | 11.00 | 10.00 | 2.56 | 12.50 | 1.25 | 1.1 | 1.6 | yes, yes |" in md  # secure beside plain
     assert "| convex | 4 | 10.00 (11.00, 30.0) | 5.02 | 4.98 | 100 | 700 (9000) |" in md  # rest / floor = 4.98 ms / 50 us
-    assert "| 64 | 66 | FAILED |" in md
+    assert "| 64 | mesh | 66 | FAILED |" in md  # a row from before topologies: a mesh
     assert "| yes, first 20 of 50 steps |" in md
     assert "scattered4: the recording lacks 1 of 200 robot states (r3 at step 20)" in md
     assert "idle 150 µs (machine 1.10 cores), busy 50 µs (machine 2.00 cores)" in md
@@ -287,7 +287,7 @@ def test_markdown_is_generated_from_the_json_dict():
     assert "robot r2 (pid 99) killed by SIGKILL before the launcher stopped it" in md
     assert "166 liveliness losses" in md and "never ready: r27, r34" in md
     assert "41 of 64 robot tokens up" in md and "kept 1.97 of" in md
-    assert "| 64 | 66 | FAILED | – | 58.0 (60.0) | – (–) | – | 1.97 (45%) | – (–%) | 2.00, – |" in md  # start-up CPU: until the failure
+    assert "| 64 | mesh | 66 | FAILED | – | 58.0 (60.0) | – (–) | – | 1.97 (45%) | – (–%) | 2.00, – |" in md  # start-up CPU: until the failure
     assert "| 4 | 6 | ok | 1.1 | 3.9 (4.0) | 10.0 (11.0) | 2.56 | 1.10 (10%) | 1.50 (20%) | 1.60, 1.90 | 60 (85) | 40 | 100 / 70 | 110 / 75 | 0.50 | 0.30 (0.06) | 45 |" in md
     assert "| 15.0 (9.0, 4.0, 2.0) + 1.0 | 6.22 | 2.4 |" in md  # CPU per step = cores busy x the 10 ms median step
     assert "64 robots (66 processes): FAILED after 90 s" in md
