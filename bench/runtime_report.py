@@ -176,13 +176,13 @@ def markdown(results: dict[str, Any]) -> str:
                 "",
                 "Start-up timeline, seconds after launch (recorder receive times):",
                 "",
-                "| robots | recorder ready | coordinator token | first robot token | last robot token | last robot ready | first targets |",
-                "|---:|---:|---:|---:|---:|---:|---:|",
+                "| robots | topology | recorder ready | coordinator token | first robot token | last robot token | last robot ready | first targets |",
+                "|---:|---|---:|---:|---:|---:|---:|---:|",
             ]
             for r in tl:
                 t = r["timeline"]
                 lines.append(
-                    f"| {r['robots']} | {_f(t['recorder_ready_s'])} | {_f(t['coordinator_token_s'])} | {_f(t['first_robot_token_s'])} | "
+                    f"| {r['robots']} | {r.get('topology', 'mesh')} | {_f(t['recorder_ready_s'])} | {_f(t['coordinator_token_s'])} | {_f(t['first_robot_token_s'])} | "
                     f"{_f(t['last_robot_token_s'])} | {_f(t['last_robot_ready_s'])} | {_f(t['first_targets_s'])} |"
                 )
     failures = [r for r in results.get("run_vs_sim", []) + scale if not r["ok"] or r.get("earlier_attempts")]
@@ -190,7 +190,7 @@ def markdown(results: dict[str, Any]) -> str:
         lines += ["", "## Failures", ""]
         for r in failures:
             for a in r.get("earlier_attempts", []) + ([r] if not r["ok"] else []):
-                lines.append(f"- **{r['scenario']}, {r['robots']} robots**: {a.get('error')}")
+                lines.append(f"- **{r['scenario']}, {r['robots']} robots, {r.get('topology', 'mesh')}**: {a.get('error')}")
                 for e in a.get("exited_early") or []:
                     lines.append(f"  - {e['role']} {e['id']} (pid {e['pid']}) {e['how']} before the launcher stopped it")
                 cf = a.get("cpu_until_failure")
@@ -298,5 +298,5 @@ def _scaling_notes(results: dict[str, Any]) -> list[str]:
         )
     for r in results.get("scaling", []):
         if not r["ok"]:
-            notes.append(f"- {r['robots']} robots ({r['processes']} processes): FAILED after {_f(r.get('failed_after_s'), '.0f')} s, see Failures.")
+            notes.append(f"- {r['robots']} robots, {r.get('topology', 'mesh')} ({r['processes']} processes): FAILED after {_f(r.get('failed_after_s'), '.0f')} s, see Failures.")
     return notes

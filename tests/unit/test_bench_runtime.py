@@ -290,7 +290,7 @@ def test_markdown_is_generated_from_the_json_dict():
     assert "| 64 | mesh | 66 | FAILED | – | 58.0 (60.0) | – (–) | – | 1.97 (45%) | – (–%) | 2.00, – |" in md  # start-up CPU: until the failure
     assert "| 4 | mesh | 6 | ok | 1.1 | 3.9 (4.0) | 10.0 (11.0) | 2.56 | 1.10 (10%) | 1.50 (20%) | 1.60, 1.90 | 60 (85) | 40 | 100 / 70 | 110 / 75 | 0.50 | 0.30 (0.06) | 45 |" in md
     assert "| 15.0 (9.0, 4.0, 2.0) + 1.0 | 6.22 | 2.4 |" in md  # CPU per step = cores busy x the 10 ms median step
-    assert "64 robots (66 processes): FAILED after 90 s" in md
+    assert "64 robots, mesh (66 processes): FAILED after 90 s" in md
     assert "- Not compute: the rest is 5.0 ms (convex) to 5.0 ms (convex) per step, 100× to 100× the plain Zenoh round trip." in md
     assert "From 4 robots on, the swarm (its processes and the launcher) keeps 1.60 of the" not in md  # 1.6 < 85% of 2 cores
     assert md.count("\n|---") >= 8  # every table has its header rule
