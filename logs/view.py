@@ -438,7 +438,9 @@ class Playback:
     """Plays a recording to a Foxglove server: recorded pace times ``rate``, seekable.
 
     The Foxglove app's playback bar (play, pause, speed, seek) drives it through
-    :meth:`on_playback_control_request`; ``start_step`` seeks before playing.
+    :meth:`on_playback_control_request`; :meth:`seek` before :meth:`play` starts
+    it there (``--seek STEP``: :meth:`time_of_step`). The recording is held in
+    memory.
     """
 
     def __init__(self, rec: Recording, *, team: ViewTeam | None = None, rate: float = 1.0, max_hz: float = 20.0) -> None:
@@ -459,7 +461,6 @@ class Playback:
         self._lock = threading.Lock()
         self._seek: int | None = None
         self._playing = True
-        self._request_id: str | None = None
         self.sink: FoxgloveServer | MemorySink | None = None
         self.position = self.start_ns  # log time played up to
         self.scenes = 0
@@ -481,7 +482,6 @@ class Playback:
             if req.playback_speed:
                 self.rate = float(req.playback_speed)
             self._playing = req.playback_command == PlaybackCommand.Play
-            self._request_id = req.request_id
         return self._state(did_seek=req.seek_time is not None, request_id=req.request_id)
 
     def _state(self, *, did_seek: bool = False, request_id: str | None = None, ended: bool = False) -> Any:
