@@ -11,6 +11,7 @@ log time u64, payload, little-endian).
 from __future__ import annotations
 
 import datetime
+import functools
 import json
 import struct
 import time
@@ -22,6 +23,7 @@ __all__ = ["official", "parse_official", "FoxgloveClient"]
 SUBPROTOCOLS = ["foxglove.sdk.v1", "foxglove.websocket.v1"]  # the SDK 0.30 speaks the first; older servers the second
 
 
+@functools.lru_cache(maxsize=None)  # a descriptor pool per message would cost a quarter of a second each
 def official(name: str):
     """Foxglove's own definition of ``name`` (e.g. "foxglove.SceneUpdate"): (descriptor, message class)."""
     with warnings.catch_warnings():

@@ -27,8 +27,11 @@ def _check_official(received, client):
     import jsonschema
 
     advertised = {t: json.loads(ch["schema"]) for t, ch in client.channels.items()}
+    for schema in advertised.values():
+        jsonschema.Draft202012Validator.check_schema(schema)
+    validators = {t: jsonschema.Draft202012Validator(schema) for t, schema in advertised.items()}
     for topic, _, msg in received:
-        jsonschema.validate(msg, advertised[topic])
+        validators[topic].validate(msg)
         if topic in ("/scene", "/explored"):
             parse_official(msg, "foxglove.SceneUpdate")
         elif topic == "/events":

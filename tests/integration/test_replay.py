@@ -178,12 +178,16 @@ def test_foxglove_export_validates_against_the_official_schemas(cli, convex150, 
         reader = make_reader(f)
         counts = {}
         steps = []
+        validators = {}
         for schema, channel, message in reader.iter_messages():
             counts[channel.topic] = counts.get(channel.topic, 0) + 1
             assert channel.message_encoding == "json" and schema.encoding == "jsonschema"
             registered = json.loads(schema.data)
             msg = json.loads(message.data)
-            jsonschema.validate(msg, registered)
+            if schema.id not in validators:  # checking the schema itself once, not per message
+                jsonschema.Draft202012Validator.check_schema(registered)
+                validators[schema.id] = jsonschema.Draft202012Validator(registered)
+            validators[schema.id].validate(msg)
             if channel.topic in ("/scene", "/explored"):
                 assert schema.name == "foxglove.SceneUpdate"
                 # Our registered schema has exactly Foxglove's fields, at every level we use ...
