@@ -381,6 +381,7 @@ class LiveView:
         self.bus.publish(keys.event(self.run_id, "viewer"), Event(kind="ready", source="viewer", detail=self.url, t_ns=t0).to_msgpack())
         last_scene = last_explored = 0.0
         drawn_step = -1
+        redraw = False  # a client just subscribed: draw the scene now
         try:
             while not self._stop.is_set():
                 self._wake.wait(0.2)
@@ -398,8 +399,9 @@ class LiveView:
                         self.sink.log(*out)
                     if (again := self.model.explored(self._t(), again=True)) is not None:
                         self.sink.log(*again)
-                    drawn_step = -2  # draw the scene now
-                due = self.model.step > drawn_step and (final or now - last_scene >= 1.0 / self.max_hz or drawn_step == -2)
+                    redraw = True
+                due = redraw or (self.model.step > drawn_step and (final or now - last_scene >= 1.0 / self.max_hz))
+                redraw = False
                 if due and not self.sink.wanted(fx.SCENE_TOPIC):
                     drawn_step = self.model.step  # nobody watches: nothing to draw
                 elif due:
@@ -461,7 +463,6 @@ class Playback:
         self._lock = threading.Lock()
         self._seek: int | None = None
         self._playing = True
-        self.sink: FoxgloveServer | MemorySink | None = None
         self.position = self.start_ns  # log time played up to
         self.scenes = 0
 
@@ -513,7 +514,6 @@ class Playback:
         On a server it starts when the first client subscribes (``waiting`` is called
         once before), so a viewer that connects late does not miss the run.
         """
-        self.sink = sink
         stop = stop or threading.Event()
         if isinstance(sink, FoxgloveServer):
             client = threading.Event()
@@ -540,17 +540,13 @@ class Playback:
                 model = ViewModel(self.team)
                 i = self._catch_up(model, max(self.start_ns, min(seek, self.end_ns + 1)))
                 self.position = max(self.start_ns, min(seek, self.end_ns))
-                wall0, rec0, drawn_step, ended = time.monotonic(), self.position, -1, False
+                wall0, rec0, ended = time.monotonic(), self.position, False
                 self._draw(model, sink)
-                self.scenes += 1
                 drawn_step = model.step
-                if isinstance(sink, FoxgloveServer):
-                    sink.time(self.position)
             if not playing or i >= len(self.messages):
                 if i >= len(self.messages) and not ended:
                     if model.step > drawn_step:
                         self._draw(model, sink)
-                        self.scenes += 1
                     ended = True
                     if isinstance(sink, FoxgloveServer):
                         sink.playback(self._state(ended=True))
@@ -572,16 +568,17 @@ class Playback:
             now = time.monotonic()
             if model.step > drawn_step and now - last_scene >= 1.0 / self.max_hz:
                 self._draw(model, sink)
-                self.scenes += 1
                 drawn_step, last_scene = model.step, now
-                if isinstance(sink, FoxgloveServer):
-                    sink.time(self.position)
         return self.scenes
 
     def _draw(self, model: ViewModel, sink: FoxgloveServer | MemorySink) -> None:
+        """The scene and explored region at the current position, and the app's clock set to it."""
         sink.log(*model.scene(self.position))
         if (out := model.explored(self.position)) is not None:
             sink.log(*out)
+        if isinstance(sink, FoxgloveServer):
+            sink.time(self.position)
+        self.scenes += 1
 
 
 def export_foxglove(rec: Recording, out: str | Path, *, explored_every: int = 10) -> int:

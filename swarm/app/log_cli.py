@@ -40,10 +40,11 @@ def replay_main(
         raise SwarmError(f"{' and '.join(chosen)}: choose one")
     if seek is not None and view is None:
         raise SwarmError("--seek needs --view (it is where the view starts)")
+    address = None
     if view is not None:
         from swarm.app.common import parse_hostport
 
-        parse_hostport(view, "--view")  # before the recording is read
+        address = parse_hostport(view, "--view")  # before the recording is read
     if not chosen:
         # Only the summary: one pass over a stream, so a long run's messages are never all in memory.
         stream = stream_recording(log)
@@ -64,8 +65,8 @@ def replay_main(
         return 1  # --check fails on a damaged file like on a mismatch
     if not rec.complete:
         print(f"{log}: recording cut short; recovered {len(rec.messages)} messages ({rec.bytes_read} bytes) up to the last whole record", file=sys.stderr)
-    if view is not None:
-        return _serve_replay(rec, log, view, rate=rate, seek=seek)
+    if address is not None:
+        return _serve_replay(rec, log, address, rate=rate, seek=seek)
     if export_foxglove is not None:
         from logs.view import export_foxglove as export
 
@@ -105,17 +106,17 @@ def replay_main(
     return 0
 
 
-def _serve_replay(rec: Any, log: Path, view: str, *, rate: float, seek: int | None) -> int:
+def _serve_replay(rec: Any, log: Path, address: tuple[str, int], *, rate: float, seek: int | None) -> int:
     """``swarm replay LOG --view``: serve the recording to Foxglove at ``rate``, from step ``seek``."""
     import signal
     import threading
 
     from logs.replay import scenario_of
     from logs.view import FoxgloveServer, Playback, ViewTeam
-    from swarm.app.common import check_port_free, parse_hostport
+    from swarm.app.common import check_port_free
     from swarm.domain.errors import LogError
 
-    host, port = parse_hostport(view, "--view")
+    host, port = address
     check_port_free(host, port, "--view")
     try:
         team: ViewTeam | None = ViewTeam.of(scenario_of(rec), source=f"{log} (metadata)")
