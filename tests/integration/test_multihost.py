@@ -26,7 +26,7 @@ from swarm.domain.scenario import load_scenario
 pytestmark = pytest.mark.skipif(available() is not None, reason=str(available()))
 
 ROBOTS = {"a": ["r1", "r2"], "b": ["r3", "r4"]}
-LEASE = ["--lease-ms", "1000"]  # a host cut off for 2 s is declared gone well within it
+LEASE = ["--lease-ms", "1500"]  # a host cut off for 2 s is declared gone within it; 1 s once dropped a robot of the other host under load
 
 
 @pytest.fixture(scope="module")
