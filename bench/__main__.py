@@ -44,6 +44,8 @@ def _main(argv: list[str] | None) -> int:
     q.add_argument("--seeds", metavar="N,N", help="run seeds (default 1,2)")
     q.add_argument("--workers", type=int, default=2, help="worker processes (default 2; 1 runs everything in this process)")
     q.add_argument("--out", default=None, help=f"output directory (default {LOCAL}, or {LOCAL}/quick; --out bench/results refreshes the committed results)")
+    pc = sub.add_parser("pieces", help="the visibility polygon, the union, the feasibility check and a CAO step alone, as the map and the team grow (about a minute)")
+    pc.add_argument("--out", default=LOCAL, help=f"output directory (default {LOCAL}; --out bench/results refreshes the committed results)")
     m = sub.add_parser("memory", help="peak RSS of the coordinator under a far-future state flood and over a 20,000-step run, and of summary building")
     m.add_argument("--iterations", type=int, default=20_000, help="steps of the long run (default 20000)")
     m.add_argument("--mark", type=int, default=2_000, help="the step at which the long run's first peak is read (default 2000)")
@@ -52,7 +54,11 @@ def _main(argv: list[str] | None) -> int:
     m.add_argument("--out", default=LOCAL, help=f"output directory (default {LOCAL}; --out bench/results refreshes the committed results)")
     args = parser.parse_args(argv)
     command = " ".join(["python -m bench", *(sys.argv[1:] if argv is None else argv)])  # as written into the results
-    if args.which == "memory":
+    if args.which == "pieces":
+        from bench.pieces import main as pieces
+
+        pieces(out=args.out, command=command)
+    elif args.which == "memory":
         from bench.memory import run as memory
 
         if not 0 < args.mark < args.iterations:

@@ -215,31 +215,8 @@ def markdown(results: dict[str, Any]) -> str:
                         f"  - robots never alive: {', '.join(d['robots_never_alive']) or 'none'}; never ready: "
                         f"{', '.join(d['robots_never_ready']) or 'none'}; no step-0 state: {', '.join(d['robots_without_step0_state']) or 'none'}"
                     )
-    p = results.get("pieces")
-    if p:
-        lines += [
-            "",
-            "## The pieces alone (`bench/pieces.py`, best of a few calls, ms)",
-            "",
-            "Visibility polygon per robot vs obstacle edges (boxes in a 30 m square; random free positions):",
-            "",
-            "| edges | range m | edges in range (mean) | median over positions ms | p90 ms |",
-            "|---:|---:|---:|---:|---:|",
-        ]
-        for r in p["visibility"]:
-            lines.append(f"| {r['edges']} | {r['range_m']:g} | {r['edges_in_range_mean']:.0f} | {r['median_ms']:.3f} | {r['p90_ms']:.3f} |")
-        lines += [
-            "",
-            "Coordinator pieces vs team size M (scattered scenario, robots spread at random, L = 21, N = 30):",
-            "",
-            "| M | J union | feasibility | CAO observe + propose | vertices per polygon |",
-            "|---:|---:|---:|---:|---:|",
-        ]
-        for r in p["coordinator"]:
-            lines.append(f"| {r['robots']} | {r['union_ms']:.2f} | {r['feasibility_ms']:.2f} | {r['cao_step_ms']:.2f} | {r['polygon_vertices_mean']:.0f} |")
-        lines += ["", "CAO step vs regressor terms L (window L + T_h):", "", "| L | M | window | CAO step ms | least-squares fit ms |", "|---:|---:|---:|---:|---:|"]
-        for r in p["cao_terms"]:
-            lines.append(f"| {r['L']} | {r['robots']} | {r['window']} | {r['cao_step_ms']:.3f} | {r['fit_ms']:.3f} |")
+    if results.get("pieces"):
+        lines += ["", *pieces_lines(results["pieces"])]
     return "\n".join(lines) + "\n"
 
 
@@ -300,3 +277,31 @@ def _scaling_notes(results: dict[str, Any]) -> list[str]:
         if not r["ok"]:
             notes.append(f"- {r['robots']} robots, {r.get('topology', 'mesh')} ({r['processes']} processes): FAILED after {_f(r.get('failed_after_s'), '.0f')} s, see Failures.")
     return notes
+
+
+def pieces_lines(p: dict[str, Any]) -> list[str]:
+    """The tables of ``bench/pieces.py``'s results, as markdown lines."""
+    lines = [
+        "## The pieces alone (`bench/pieces.py`, best of a few calls)",
+        "",
+        "Visibility polygon per robot vs obstacle edges (boxes in a 30 m square; random free positions; the goal is 60 us at 6 m):",
+        "",
+        "| edges | range m | edges in range (mean) | median over positions us | p90 us |",
+        "|---:|---:|---:|---:|---:|",
+    ]
+    for r in p["visibility"]:
+        lines.append(f"| {r['edges']} | {r['range_m']:g} | {r['edges_in_range_mean']:.0f} | {1e3 * r['median_ms']:.0f} | {1e3 * r['p90_ms']:.0f} |")
+    lines += [
+        "",
+        "Coordinator pieces vs team size M, ms (scattered scenario, robots spread at random, L = 21, N = 30; feasibility is building "
+        "the check from the M polygons and judging N candidates; the goal for the union and feasibility at M = 64 is 2 ms):",
+        "",
+        "| M | J union | feasibility | CAO observe + propose | vertices per polygon |",
+        "|---:|---:|---:|---:|---:|",
+    ]
+    for r in p["coordinator"]:
+        lines.append(f"| {r['robots']} | {r['union_ms']:.2f} | {r['feasibility_ms']:.2f} | {r['cao_step_ms']:.2f} | {r['polygon_vertices_mean']:.0f} |")
+    lines += ["", "CAO step vs regressor terms L (window L + T_h), ms:", "", "| L | M | window | CAO step | least-squares fit |", "|---:|---:|---:|---:|---:|"]
+    for r in p["cao_terms"]:
+        lines.append(f"| {r['L']} | {r['robots']} | {r['window']} | {r['cao_step_ms']:.3f} | {r['fit_ms']:.3f} |")
+    return lines

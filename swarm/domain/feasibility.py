@@ -10,10 +10,9 @@ import math
 from collections.abc import Sequence
 
 import numpy as np
-import shapely
-from shapely.geometry import Polygon
 
-from swarm.domain.geometry import as_polygon
+from swarm.domain._kernels import feasible as _feasible
+from swarm.domain._kernels import safe_points as _safe_points
 from swarm.domain.scenario import Mission
 
 __all__ = ["Feasibility"]
@@ -46,21 +45,19 @@ class Feasibility:
         self.separation = 2.0 * radius if separation is None else separation
         self.max_step = max_step
         self.polygons = [np.asarray(p, dtype=float) for p in polygons]  # as reported, robot order
-        self._safe: list[Polygon] = []
-        for verts in polygons:
-            poly = as_polygon(verts)
-            if not poly.is_valid:
-                poly = shapely.make_valid(poly)
-            safe = poly.buffer(-radius, quad_segs=4) if not poly.is_empty else poly
-            shapely.prepare(safe)
-            self._safe.append(safe)
+        self._rings = [np.ascontiguousarray(p, dtype=float).reshape(-1, 2) for p in self.polygons]
+        self._all_rings = np.concatenate([*self._rings, np.empty((0, 2))])
+        self._offsets = np.concatenate([[0], np.cumsum([len(r) for r in self._rings])]).astype(np.int64)
 
     def robot_ok(self, i: int, points: np.ndarray) -> np.ndarray:
-        """(n,) bool: which of ``points`` ((n, 2) metres) robot i may move to."""
-        safe = self._safe[i]
-        if safe.is_empty:
-            return np.zeros(len(points), dtype=bool)
-        return np.asarray(shapely.contains_xy(safe, points[:, 0], points[:, 1]), dtype=bool)
+        """(n,) bool: which of ``points`` ((n, 2) metres) robot i may move to.
+
+        Exactly the polygon shrunk by the radius: inside the ring (even-odd) and
+        farther than ``radius`` from each of its edges; compiled (``_kernels.c``).
+        """
+        pts = np.ascontiguousarray(points, dtype=float).reshape(-1, 2)
+        ok = _safe_points(self._rings[i], pts, float(self.radius))
+        return np.frombuffer(ok, dtype=np.uint8).astype(bool)
 
     def limit(self, positions: np.ndarray, wanted: np.ndarray) -> np.ndarray:
         """The motion limit, the same for every controller: where the robots really go.
@@ -89,13 +86,11 @@ class Feasibility:
 
     def __call__(self, candidates: np.ndarray) -> np.ndarray:
         """(N,) bool for candidates of shape (N, M, 2), metres."""
-        n, m, _ = candidates.shape
-        ok = np.ones(n, dtype=bool)
-        for i in range(m):
-            ok &= self.robot_ok(i, candidates[:, i])
-        if m > 1:
-            diff = candidates[:, :, None, :] - candidates[:, None, :, :]
-            d2 = np.einsum("nijk,nijk->nij", diff, diff)
-            iu = np.triu_indices(m, k=1)
-            ok &= np.all(d2[:, iu[0], iu[1]] >= self.separation**2, axis=1)
-        return ok
+        c = np.ascontiguousarray(candidates, dtype=float)
+        n, m, _ = c.shape
+        if n == 0 or m == 0:
+            return np.ones(n, dtype=bool)
+        if m != len(self._rings):
+            raise ValueError(f"candidates are for {m} robots, the polygons for {len(self._rings)}")
+        ok = _feasible(self._all_rings, self._offsets, c, float(self.radius), float(self.separation))
+        return np.frombuffer(ok, dtype=np.uint8).astype(bool)
