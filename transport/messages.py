@@ -41,6 +41,7 @@ MAX_POLYGON_VERTICES = 20_000
 MAX_ROBOTS = 1024
 MAX_ID_CHARS = 64
 MAX_COORD = 1e6  # metres; anything larger is nonsense or an attack
+_NUMBER_TYPES = frozenset({float, int})
 EVENT_KINDS = ("ready", "lost", "stale", "joined", "team", "waiting", "done", "error")
 
 
@@ -102,18 +103,20 @@ def _points(v: Any, key: str, limit: int) -> np.ndarray:
         raise ProtocolError("bad_type", f"field {key!r}: expected a flat list of coordinates")
     if len(v) % 2 or len(v) > 2 * limit:
         raise ProtocolError("too_large" if len(v) > 2 * limit else "bad_shape", f"field {key!r}: {len(v)} numbers")
-    if not all(isinstance(c, float | int) and not isinstance(c, bool) for c in v):
+    # msgpack decodes numbers to exactly float or int (bool is a type of its own): one
+    # pass over the types in C instead of an isinstance per coordinate.
+    if not set(map(type, v)) <= _NUMBER_TYPES:
         raise ProtocolError("bad_type", f"field {key!r}: non-numeric coordinate")
     arr = np.asarray(v, dtype=float).reshape(-1, 2)
-    if not np.all(np.isfinite(arr)):
-        raise ProtocolError("non_finite", f"field {key!r}: NaN or infinite coordinate")
-    if arr.size and np.max(np.abs(arr)) > MAX_COORD:
+    if not np.abs(arr).max(initial=0.0) <= MAX_COORD:  # one pass; False for NaN too
+        if not np.all(np.isfinite(arr)):
+            raise ProtocolError("non_finite", f"field {key!r}: NaN or infinite coordinate")
         raise ProtocolError("out_of_range", f"field {key!r}: coordinate beyond {MAX_COORD:g}")
     return arr
 
 
 def _flat(arr: np.ndarray) -> list[float]:
-    return [float(c) for c in np.asarray(arr, dtype=float).reshape(-1)]
+    return np.asarray(arr, dtype=float).reshape(-1).tolist()  # type: ignore[no-any-return]
 
 
 @dataclass(frozen=True, slots=True, eq=False)
