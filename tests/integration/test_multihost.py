@@ -1,15 +1,18 @@
-"""A swarm across hosts: four Linux network namespaces on one bridge, talking through a router.
+"""A swarm across hosts: Linux network namespaces on one bridge, talking through routers.
 
-    router   10.231.0.1   swarm router --listen tcp/10.231.0.1:7447
+    router   10.231.0.1   swarm router --listen tls/10.231.0.1:7447
     a        10.231.0.2   robots r1, r2
     b        10.231.0.3   robots r3, r4
     control  10.231.0.4   coordinator and recorder
+    site2    10.231.0.5   a second router, chained to the first
 
-Every process is a Zenoh peer that connects to the router (and listens on its own
-host's address, so the peers also link to each other directly), over mutual TLS
-with one certificate per process naming the four addresses, as the README's
-"Across machines" recipe does. Only addresses inside the namespaces made here
-are used.
+In the first two tests every process is a Zenoh peer that connects to the router
+(and listens on its own host's address, so the peers also link to each other
+directly), over mutual TLS with one certificate per process naming the addresses,
+as the README's "Across machines" recipe does. In the third, two sites: the robots
+are clients of the first router and the coordinator and recorder clients of the
+second, which connects to the first, so every message crosses both routers. Only
+addresses inside the namespaces made here are used.
 """
 
 import json
@@ -31,7 +34,7 @@ LEASE = ["--lease-ms", "1500"]  # a host cut off for 2 s is declared gone within
 
 @pytest.fixture(scope="module")
 def hosts():
-    h = Hosts(["router", "a", "b", "control"])
+    h = Hosts(["router", "a", "b", "control", "site2"])
     try:
         yield h
     finally:
@@ -51,12 +54,19 @@ def _router(hosts):
     return f"tls/{hosts.addr['router']}:7447"
 
 
-def _swarm(cli, hosts, certs, run_id, iterations, out):
-    """Recorder, coordinator and robots, each on its host."""
-    common = ["convex", "--run-id", run_id, "--iterations", str(iterations), "--seed", "1", "--connect", _router(hosts), *LEASE, *certs]
+def _swarm(cli, hosts, certs, run_id, iterations, out, *, control_router=None):
+    """Recorder, coordinator and robots, each on its host.
+
+    control_router: None, every process a peer linked through the router (and
+    directly); else the endpoint of the router the control host's processes are
+    clients of, the robots being clients of the first router.
+    """
+    common = ["convex", "--run-id", run_id, "--iterations", str(iterations), "--seed", "1", *LEASE, *certs]
 
     def on(host):
-        return ["--listen", f"tls/{hosts.addr[host]}:0"]
+        if control_router is None:
+            return ["--connect", _router(hosts), "--listen", f"tls/{hosts.addr[host]}:0"]
+        return ["--connect", control_router if host == "control" else _router(hosts), "--mode", "client"]
 
     recorder = cli.start("record", *common, *on("control"), "--out", str(out), "--until-done", "4", prefix=hosts.prefix("control"))
     coordinator = cli.start("coordinator", *common, *on("control"), "--wait-for", "recorder", prefix=hosts.prefix("control"))
@@ -115,3 +125,23 @@ def test_a_host_cut_off_for_two_seconds_loses_its_robots_which_rejoin(cli, hosts
     assert not [e for e in events if e[1] in ROBOTS["b"]], events  # host b was never cut off
     back = max(k for kind, r, k in events if kind == "joined")
     assert back < 300
+
+
+def test_two_sites_through_chained_routers_equal_swarm_sim(cli, hosts, certs, router, tmp_path):
+    """The robots' site and the control site each have a router; the second connects to the first."""
+    from conftest import Cli
+
+    c = Cli()
+    site2 = f"tls/{hosts.addr['site2']}:7447"
+    try:
+        second = c.start("router", "--listen", site2, "--connect", _router(hosts), *LEASE, *certs, "--run-id", "hosts", prefix=hosts.prefix("site2"))
+        second.wait_for_output("zenoh router listening", 30)
+        out = tmp_path / "run.mcap"
+        recorder, coordinator, robots = _swarm(cli, hosts, certs, "hosts", 120, out, control_router=site2)
+        for p in [coordinator, *robots, recorder]:
+            assert p.wait(120) == 0, p.stderr + p.stdout
+        J = summary_from_recording(out, load_scenario("convex").replace(iterations=120, seed=1))["J"]
+        assert J == _sim_J(cli, tmp_path, 120)
+        assert second.poll() is None  # the second router carried the run and is still up
+    finally:
+        c.reap()
