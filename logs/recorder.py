@@ -3,8 +3,8 @@
 One channel per key expression, message encoding ``msgpack``, a ``jsonschema``
 schema per message type (chosen by key: robot states, targets, events); log
 time is the receive time and publish time the sender's ``t_ns`` when the
-message decodes (the receive time otherwise; undecodable bytes are still
-recorded raw, on their channel). Liveliness changes are recorded too, on
+message is a msgpack map claiming one in range (the receive time otherwise;
+undecodable bytes are still recorded raw, on their channel). Liveliness changes are recorded too, on
 ``swarm/<run>/alive/...`` channels. Chunks end at 64 KiB or every half
 second, whichever comes first, so a recorder killed mid-run loses at most
 about half a second of traffic and a live file can be read up to that point.
@@ -57,6 +57,22 @@ def schema_for_key(key: str) -> str:
     if keys.parse_alive(key):
         return "liveliness"
     return "raw"
+
+
+def _claimed_time(payload: bytes) -> int | None:
+    """The sender's ``t_ns`` if the payload is a msgpack map claiming one the file can hold.
+
+    Only that field is read (no full decode of a polygon to validate it): every
+    message is recorded as it came, and ``swarm replay --check`` validates them.
+    """
+    try:
+        obj = msgpack.unpackb(payload, raw=False, strict_map_key=False)
+    except Exception:  # msgpack raises several unrelated types
+        return None
+    t = obj.get("t_ns") if isinstance(obj, dict) else None
+    if type(t) is not int or not 0 < t < 2**64:  # a sender's clock is not trusted with the file's u64 field
+        return None
+    return t
 
 
 class Recorder:
@@ -117,13 +133,7 @@ class Recorder:
         return cid
 
     def _write(self, key: str, payload: bytes, recv_ns: int) -> None:
-        publish_ns = recv_ns
-        try:
-            publish_ns = int(getattr(decode(payload), "t_ns", recv_ns)) or recv_ns
-        except ProtocolError:
-            pass
-        if not 0 <= publish_ns < 2**64:  # a sender's clock is not trusted with the file's u64 field
-            publish_ns = recv_ns
+        publish_ns = _claimed_time(payload) or recv_ns
         assert self._writer is not None
         with self._lock:
             self._writer.add_message(self._channel(key), log_time=recv_ns, data=payload, publish_time=publish_ns, sequence=self.count)

@@ -156,7 +156,6 @@ class Launcher:
     warn: Callable[[str], None] = field(default=lambda msg: print(f"swarm run: warning: {msg}", file=sys.stderr))
     children: list[Child] = field(default_factory=list)
     bus: ZenohBus | None = None
-    states: dict[str, RobotState] = field(default_factory=dict)  # latest state per robot, live
     J: list[float] = field(default_factory=list)  # live, from the targets seen
 
     def __post_init__(self) -> None:
@@ -167,6 +166,7 @@ class Launcher:
         self.run_id = self.run_id or f"{keys_safe(self.scenario.name)}-{secrets.token_hex(3)}"
         self.inbox = Inbox()
         self.alive_robots: set[str] = set()
+        self._state_payloads: dict[str, bytes] = {}  # latest state per robot id (from its key), decoded when asked
         self.resumed: list[dict[str, Any]] = []  # each coordinator death survived: step, cause
         self._clean_exit: dict[int, float] = {}  # coordinator pid -> when it was first seen exited with 0
         self._coordinator_tokens = 0  # coordinator liveliness tokens seen appearing (live)
@@ -243,10 +243,10 @@ class Launcher:
                 secure=SecureConfig.load(self.secure, "router" if router else "launcher", self.run_id) if self.secure else None,
             )
         )
-        self.bus.subscribe(keys.targets(self.run_id), self.inbox.callback("targets"))
+        # One subscription per key, each message decoded once (the launcher shares the cores).
+        self.bus.subscribe(keys.targets(self.run_id), self._on_targets)
         self.bus.subscribe(keys.events(self.run_id), self.inbox.callback("event"))
         self.bus.subscribe(keys.robot_states(self.run_id), self._on_state)
-        self.bus.subscribe(keys.targets(self.run_id), self._on_targets)
         self.bus.subscribe(keys.events(self.run_id), self._on_event)
         self.bus.watch_tokens(keys.alive_all(self.run_id), lambda k, up: self.inbox.put("alive", (k, up)))
         self.bus.watch_tokens(keys.alive(self.run_id, "coordinator"), self._on_coordinator_token)
@@ -299,16 +299,29 @@ class Launcher:
 
     def _on_targets(self, key: str, payload: bytes) -> None:
         try:
-            self.last_step = max(self.last_step, Targets.from_msgpack(payload).step)
-        except ProtocolError:
-            pass
-
-    def _on_state(self, key: str, payload: bytes) -> None:
-        try:
-            st = RobotState.from_msgpack(payload)
+            msg = Targets.from_msgpack(payload)
         except ProtocolError:
             return
-        self.states[st.robot_id] = st
+        self.last_step = max(self.last_step, msg.step)
+        self.inbox.put("targets", msg)
+
+    def _on_state(self, key: str, payload: bytes) -> None:
+        rid = keys.parse_robot_state(key)
+        if rid is not None:
+            self._state_payloads[rid] = payload
+
+    @property
+    def states(self) -> dict[str, RobotState]:
+        """The latest state each robot published (live): decoded here, only for whoever asks."""
+        out = {}
+        for rid, payload in list(self._state_payloads.items()):
+            try:
+                st = RobotState.from_msgpack(payload)
+            except ProtocolError:
+                continue
+            if st.robot_id == rid:  # a state claiming another robot than its key: forged
+                out[rid] = st
+        return out
 
     def _check_children(self) -> None:
         """A robot or the recorder dying is reported and survived; a dead coordinator is resumed."""
@@ -435,6 +448,11 @@ class Launcher:
             if parsed and parsed[0] == "robot" and parsed[1]:
                 (self.alive_robots.add if up else self.alive_robots.discard)(parsed[1])
             return None
+        if kind == "targets":  # decoded by _on_targets already
+            self.J.append(value.J)
+            if self.progress:
+                self.progress(value.step, self.scenario.optimizer.iterations, value.J, f"  robots alive {len(self.alive_robots)}/{len(self.scenario.robots)}")
+            return None
         key, payload = value
         try:
             msg = decode(payload)
@@ -442,11 +460,6 @@ class Launcher:
             return None
         if isinstance(msg, Event) and msg.source != keys.parse_event(key):
             return None  # an event claiming another sender than its key: forged
-        if isinstance(msg, Targets):
-            self.J.append(msg.J)
-            if self.progress:
-                self.progress(msg.step, self.scenario.optimizer.iterations, msg.J, f"  robots alive {len(self.alive_robots)}/{len(self.scenario.robots)}")
-            return None
         if isinstance(msg, Event):
             if msg.kind == "error":
                 raise LaunchError(f"{msg.source} reported an error at step {msg.step}: {msg.detail}")

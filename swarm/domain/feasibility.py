@@ -46,8 +46,7 @@ class Feasibility:
         self.max_step = max_step
         self.polygons = [np.asarray(p, dtype=float) for p in polygons]  # as reported, robot order
         self._rings = [np.ascontiguousarray(p, dtype=float).reshape(-1, 2) for p in self.polygons]
-        self._all_rings = np.concatenate([*self._rings, np.empty((0, 2))])
-        self._offsets = np.concatenate([[0], np.cumsum([len(r) for r in self._rings])]).astype(np.int64)
+        self._packed: tuple[np.ndarray, np.ndarray] | None = None  # every ring in one array, and offsets: for __call__
 
     def robot_ok(self, i: int, points: np.ndarray) -> np.ndarray:
         """(n,) bool: which of ``points`` ((n, 2) metres) robot i may move to.
@@ -92,5 +91,9 @@ class Feasibility:
             return np.ones(n, dtype=bool)
         if m != len(self._rings):
             raise ValueError(f"candidates are for {m} robots, the polygons for {len(self._rings)}")
-        ok = _feasible(self._all_rings, self._offsets, c, float(self.radius), float(self.separation))
+        if self._packed is None:
+            starts = np.concatenate([[0], np.cumsum([len(r) for r in self._rings])]).astype(np.int64)
+            self._packed = (np.concatenate([*self._rings, np.empty((0, 2))]), starts)
+        rings, offsets = self._packed
+        ok = _feasible(rings, offsets, c, float(self.radius), float(self.separation))
         return np.frombuffer(ok, dtype=np.uint8).astype(bool)
