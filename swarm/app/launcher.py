@@ -34,6 +34,7 @@ from typing import IO, TYPE_CHECKING, Any
 
 import numpy as np
 
+from swarm.app.spawner import ForkedProcess, Spawner, become_subreaper
 from swarm.domain.errors import LogError, SwarmError
 from swarm.domain.scenario import Scenario
 from transport import keys
@@ -67,7 +68,7 @@ class Child:
     id: str
     argv: list[str]
     log_path: Path
-    proc: subprocess.Popen[bytes] | None = None
+    proc: subprocess.Popen[bytes] | ForkedProcess | None = None
     _log: IO[bytes] | None = None
     joins_after: int | None = None  # a robot started to join: how many events had been seen then
 
@@ -81,6 +82,11 @@ class Child:
         self.proc = subprocess.Popen(
             self.argv, stdin=subprocess.DEVNULL, stdout=self._log, stderr=subprocess.STDOUT, env=env, start_new_session=True
         )
+
+    def fork(self, spawner: Spawner, env: dict[str, str]) -> None:
+        """Start by the spawner instead (``argv`` is then ``[python, -m, swarm, ...]``); it writes the log."""
+        self.log_path.parent.mkdir(parents=True, exist_ok=True)
+        self.proc = spawner.spawn(self.argv[3:], str(self.log_path), env)
 
     def alive(self) -> bool:
         return self.proc is not None and self.proc.poll() is None
@@ -212,12 +218,22 @@ class Launcher:
             args += ["--secure", str(self.secure)]  # each child presents its own certificate (by role, robots by id)
         return args
 
-    def _spawn(self, role: str, ident: str, argv: list[str], *, suffix: str = "") -> Child:
+    def _env(self) -> dict[str, str]:
         env = dict(os.environ)
         env.setdefault("PYTHONUNBUFFERED", "1")
         env["SWARM_PARENT_PID"] = str(os.getpid())  # children stop if the launcher vanishes
+        return env
+
+    def _spawn(self, role: str, ident: str, argv: list[str], *, suffix: str = "", spawner: Spawner | None = None) -> Child:
         child = Child(role, ident, [sys.executable, "-m", *argv], self.out / "logs" / f"{role}-{ident}{suffix}.log")
-        child.start(env)
+        if spawner is not None:
+            try:
+                child.fork(spawner, self._env())
+            except OSError as exc:
+                self.warn(f"{exc}; starting {role} {ident} as a new interpreter")
+                child.start(self._env())
+        else:
+            child.start(self._env())
         self.children.append(child)
         return child
 
@@ -232,6 +248,16 @@ class Launcher:
         """Open the hub, start the recorder, then the coordinator and the robots; wait until ready."""
         self._old_handlers = _interrupt_on_termination()
         self.out.mkdir(parents=True, exist_ok=True)
+        # The team's robots are forked from one interpreter that imported them once (see
+        # swarm.app.spawner); it starts now, before this process has a Zenoh session.
+        spawner = Spawner(self._env()) if become_subreaper() else None
+        try:
+            self._start(spawner)
+        finally:
+            if spawner is not None:
+                spawner.close()
+
+    def _start(self, spawner: Spawner | None) -> None:
         router = self.topology == "router"
         self.bus = ZenohBus(
             ZenohOptions(
@@ -259,7 +285,9 @@ class Launcher:
         timeouts = ["--startup-timeout", str(self.startup_timeout)]
         self._spawn_coordinator()
         for r in self.scenario.robots:
-            self._spawn("robot", r.id, ["swarm", "robot", *common, "--id", r.id, "--wait-for", "coordinator,recorder", *timeouts])
+            self._spawn("robot", r.id, ["swarm", "robot", *common, "--id", r.id, "--wait-for", "coordinator,recorder", *timeouts], spawner=spawner)
+        if spawner is not None:
+            spawner.close()  # the team is started; a robot joining later is a new interpreter
         self._wait_event(lambda ev: ev.kind == "ready" and ev.source == "coordinator", f"the coordinator and {m} robots to be ready")
 
     def _start_viewer(self, common: list[str]) -> None:

@@ -45,6 +45,7 @@ def optimizer_names() -> list[str]:
     return sorted(_entry_points())
 
 
+@cache
 def describe(name: str) -> str:
     """Where a third-party ``name`` comes from, ``"module:attr (distribution version)"``; ``""`` for a built-in."""
     ep = _entry_points()[name]

@@ -206,3 +206,26 @@ def test_by_default_every_child_is_a_client_of_the_hub(convex150):
     _, out = convex150
     command = json.loads(read_recording(out / "run.mcap").metadata["run"]["command"])
     assert command[command.index("--mode") + 1] == "client" and "--listen" not in command
+
+
+def test_the_team_is_forked_by_the_spawner_yet_each_robot_is_the_launchers_own_child(cli, tmp_path):
+    """swarm.app.spawner: robots are forked from one interpreter, then adopted by the launcher."""
+    proc = cli.start("run", "convex", "--iterations", "100000", "--insecure", "--out", str(tmp_path / "D"))
+    proc.wait_for_output("step 1/", 120)
+    children = swarm_children_of(proc.pid)
+    assert len(children) == 6  # recorder, coordinator, 4 robots; the spawner is gone once they started
+    names = {}
+    for pid in children:
+        names[pid] = Path(f"/proc/{pid}/comm").read_text().strip()
+        assert os.getsid(pid) == pid  # each in a session of its own, as a fresh interpreter would be
+    robots = sorted(n for n in names.values() if n.startswith("robot "))
+    assert robots == ["robot r1", "robot r2", "robot r3", "robot r4"]
+    victim = next(pid for pid, n in names.items() if n == "robot r3")
+    os.kill(victim, signal.SIGKILL)
+    # The launcher waits for its adopted child like any other and says how it ended.
+    proc.wait_for_output(f"robot r3 (pid {victim}) was killed by SIGKILL", 60)
+    os.kill(proc.pid, signal.SIGTERM)
+    proc.wait(60)
+    assert proc.returncode == 130 and "Traceback" not in proc.stderr, proc.stderr
+    wait_until(lambda: not any(pid_alive(p) for p in children), 15, "children to be gone")
+    assert "swarm robot: interrupted" in (tmp_path / "D" / "logs" / "robot-r1.log").read_text()  # each forked robot writes its own log
