@@ -57,7 +57,7 @@ class ForkedProcess:
             try:
                 pid, status = os.waitpid(self.pid, os.WNOHANG)
             except ChildProcessError:
-                self.returncode = -1  # not ours to wait for (any more): reaped elsewhere
+                self.returncode = 0  # reaped by someone else: its status is gone (Popen says 0 here too)
                 return self.returncode
             if pid == self.pid:
                 self.returncode = os.waitstatus_to_exitcode(status)

@@ -27,6 +27,7 @@
 #define T_MIN 1e-12
 #define PROBE 1e-9
 #define TANGENT 1e-9
+#define NBUCKETS 64
 
 static const double PI = 3.14159265358979323846;
 
@@ -74,6 +75,7 @@ static PyObject *visibility(PyObject *self, PyObject *args) {
     PyObject *result = NULL;
     Edge *edges = NULL;
     EdgeGeo *geo = NULL;
+    Py_ssize_t *bstart = NULL, *bedges = NULL, *bfill = NULL, *span_lo = NULL, *span_n = NULL;
     double *crit = NULL, *lo = NULL, *hi = NULL, *t = NULL, *out = NULL;
     Py_ssize_t *idx = NULL;
     unsigned char *on_edge = NULL, *arc = NULL;
@@ -186,6 +188,45 @@ static PyObject *visibility(PyObject *self, PyObject *args) {
         g->slack_b = ANGLE_MERGE * hypot(g->ax + g->sx, g->ay + g->sy);
     }
 
+    /* Angular buckets: each edge is listed in the buckets its angular span (as seen from
+     * the robot) touches, padded by a whole bucket on each side, so a ray is tested only
+     * against the edges of its bucket. An edge outside a ray's bucket cannot pass the ray
+     * test (it passes only within about 1e-12 rad of the span, or, for a ray nearly
+     * parallel to the edge, for an edge whose span is a sliver in that same direction),
+     * and each bucket lists its edges in index order, so the first edge hit is the one a
+     * test against every edge finds. Spans close to pi (the robot almost on the edge's
+     * line) are listed everywhere. */
+    const double bw = 2.0 * PI / NBUCKETS;
+    bstart = calloc(NBUCKETS + 1, sizeof(Py_ssize_t));
+    span_lo = malloc(E * sizeof(Py_ssize_t));
+    span_n = malloc(E * sizeof(Py_ssize_t));
+    if (!bstart || !span_lo || !span_n) goto nomem;
+    for (Py_ssize_t k = 0; k < E; k++) {
+        const EdgeGeo *g = &geo[k];
+        double a0 = atan2(g->ay, g->ax), a1 = atan2(g->ay + g->sy, g->ax + g->sx);
+        double d = pymod(a1 - a0 + PI, 2.0 * PI) - PI; /* signed sweep from a0 to a1, in [-pi, pi) */
+        if (!(fabs(d) < PI - 0.25) || !isfinite(d)) {
+            span_lo[k] = 0;
+            span_n[k] = NBUCKETS;
+        } else {
+            double from = (d >= 0 ? a0 : a0 + d) - bw, to = (d >= 0 ? a0 + d : a0) + bw;
+            Py_ssize_t b0 = (Py_ssize_t)floor((from + PI) / bw), b1 = (Py_ssize_t)floor((to + PI) / bw);
+            span_n[k] = b1 - b0 + 1 < NBUCKETS ? b1 - b0 + 1 : NBUCKETS;
+            span_lo[k] = ((b0 % NBUCKETS) + NBUCKETS) % NBUCKETS;
+        }
+        for (Py_ssize_t j = 0; j < span_n[k]; j++) bstart[(span_lo[k] + j) % NBUCKETS + 1]++;
+    }
+    for (Py_ssize_t b = 0; b < NBUCKETS; b++) bstart[b + 1] += bstart[b];
+    bedges = malloc((bstart[NBUCKETS] > 0 ? bstart[NBUCKETS] : 1) * sizeof(Py_ssize_t));
+    bfill = calloc(NBUCKETS, sizeof(Py_ssize_t));
+    if (!bedges || !bfill) goto nomem;
+    for (Py_ssize_t k = 0; k < E; k++) { /* in index order: each bucket's list is sorted */
+        for (Py_ssize_t j = 0; j < span_n[k]; j++) {
+            Py_ssize_t b = (span_lo[k] + j) % NBUCKETS;
+            bedges[bstart[b] + bfill[b]++] = k;
+        }
+    }
+
     /* One ray at the middle of each interval: the first edge it meets. */
     double reach = PROBE * (r > 1.0 ? r : 1.0);
     double near_lim = 1e3 * reach;
@@ -195,7 +236,11 @@ static PyObject *visibility(PyObject *self, PyObject *args) {
         double dx = cos(mid), dy = sin(mid);
         double best = INFINITY;
         Py_ssize_t bi = -1;
-        for (Py_ssize_t k = 0; k < E; k++) {
+        double wrapped = mid >= PI ? mid - 2.0 * PI : mid;
+        Py_ssize_t b = (Py_ssize_t)floor((wrapped + PI) / bw);
+        b = b < 0 ? 0 : (b >= NBUCKETS ? NBUCKETS - 1 : b);
+        for (Py_ssize_t q = bstart[b]; q < bstart[b + 1]; q++) {
+            Py_ssize_t k = bedges[q];
             const EdgeGeo *g = &geo[k];
             double den = dx * g->sy - dy * g->sx;
             double abs_den = fabs(den);
@@ -283,6 +328,11 @@ nomem:
 done:
     free(edges);
     free(geo);
+    free(bstart);
+    free(bedges);
+    free(bfill);
+    free(span_lo);
+    free(span_n);
     free(crit);
     free(lo);
     free(hi);
