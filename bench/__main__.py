@@ -1,4 +1,4 @@
-"""``python -m bench runtime``, ``python -m bench quality [--quick] [--environments ...]`` or ``python -m bench memory``: measure, then write <name>.json and .md.
+"""``python -m bench runtime``, ``quality [--quick] [--environments ...]``, ``pieces`` or ``memory``: measure, then write <name>.json and .md.
 
 Results go to bench/results/local (not tracked) unless ``--out`` says otherwise;
 ``--out bench/results`` refreshes the committed ones.
@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import signal
 import sys
+from typing import Any
 
 
 LOCAL = "bench/results/local"  # untracked: a user's run never overwrites the committed results
@@ -87,7 +88,7 @@ def _main(argv: list[str] | None) -> int:
     elif args.which == "quality":
         from bench import quality
 
-        chosen: dict[str, object] = {}
+        chosen: dict[str, Any] = {}
         if args.environments:
             chosen["scenarios"] = envs = [e for e in args.environments.split(",") if e]
             for e in envs:

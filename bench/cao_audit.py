@@ -208,7 +208,7 @@ class GridFeasibility(Feasibility):
         n = math.ceil(float(np.max(np.hypot(d[:, 0], d[:, 1]), initial=0.0)) / (0.5 * self.grid.cell)) + 1
         t = np.linspace(0.0, 1.0, n + 1)
         samples = self.positions[i][None, None, :] + t[None, :, None] * d[:, None, :]  # (n_points, n + 1, 2)
-        return self.grid.covers(samples.reshape(-1, 2)).reshape(len(points), n + 1).all(axis=1)
+        return np.asarray(self.grid.covers(samples.reshape(-1, 2)).reshape(len(points), n + 1).all(axis=1), dtype=bool)
 
 
 FeasibilityRule = Callable[[int, np.ndarray, list[np.ndarray]], Feasibility]
@@ -462,8 +462,8 @@ def markdown(results: dict[str, Any]) -> str:
     lines += ["", "J_true at steps " + ", ".join(map(str, marks)) + " (median over seeds, then median over environments):", ""]
     lines += ["| variant | " + " | ".join(f"step {c}" for c in marks) + " |", "|---|" + "---:|" * len(marks)]
     for v in variants:
-        cells = [statistics.median(statistics.median(_J(r, c) for r in results["runs"][e][v].values()) for e in envs) for c in marks]
-        lines.append(f"| {v} | " + " | ".join(f"{x:.4f}" for x in cells) + " |")
+        Js = [statistics.median(statistics.median(_J(r, c) for r in results["runs"][e][v].values()) for e in envs) for c in marks]
+        lines.append(f"| {v} | " + " | ".join(f"{x:.4f}" for x in Js) + " |")
     lines += ["", "Wall time per run, s (median over all runs of the variant):", ""]
     lines += ["| " + " | ".join(variants) + " |", "|" + "---:|" * len(variants)]
     lines.append("| " + " | ".join(f"{statistics.median(r['wall_s'] for e in envs for r in results['runs'][e][v].values()):.2f}" for v in variants) + " |")
