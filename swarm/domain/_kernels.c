@@ -113,6 +113,21 @@ static PyObject *visibility(PyObject *self, PyObject *args) {
         goto done;
     }
 
+    /* Per edge in range, what the circle crossings and every ray test need: its start and
+     * direction from the robot and the slacks at its two ends. */
+    geo = malloc(E * sizeof(EdgeGeo));
+    if (!geo) goto nomem;
+    for (Py_ssize_t k = 0; k < E; k++) {
+        EdgeGeo *g = &geo[k];
+        g->ax = edges[k].x0 - px;
+        g->ay = edges[k].y0 - py;
+        g->sx = edges[k].x1 - edges[k].x0;
+        g->sy = edges[k].y1 - edges[k].y0;
+        g->num_t = g->ax * g->sy - g->ay * g->sx;
+        g->slack_a = ANGLE_MERGE * hypot(g->ax, g->ay);
+        g->slack_b = ANGLE_MERGE * hypot(g->ax + g->sx, g->ay + g->sy);
+    }
+
     /* Critical directions: endpoints in range (or exactly on the circle, or however
      * close to the robot), the crossings of edges with the range circle, and -pi. */
     crit = malloc((4 * E + 1) * sizeof(double));
@@ -127,8 +142,7 @@ static PyObject *visibility(PyObject *self, PyObject *args) {
         }
     }
     for (Py_ssize_t k = 0; k < E; k++) {
-        double ax = edges[k].x0 - px, ay = edges[k].y0 - py;
-        double sx = edges[k].x1 - edges[k].x0, sy = edges[k].y1 - edges[k].y0;
+        double ax = geo[k].ax, ay = geo[k].ay, sx = geo[k].sx, sy = geo[k].sy;
         double qa = sx * sx + sy * sy;
         double qb = 2.0 * (ax * sx + ay * sy);
         double qc = (ax * ax + ay * ay) - r * r;
@@ -171,21 +185,6 @@ static PyObject *visibility(PyObject *self, PyObject *args) {
             hi[I] = h;
             I++;
         }
-    }
-
-    /* Per edge, what every ray test needs: its start and direction from the robot and
-     * the slacks at its two ends. */
-    geo = malloc(E * sizeof(EdgeGeo));
-    if (!geo) goto nomem;
-    for (Py_ssize_t k = 0; k < E; k++) {
-        EdgeGeo *g = &geo[k];
-        g->ax = edges[k].x0 - px;
-        g->ay = edges[k].y0 - py;
-        g->sx = edges[k].x1 - edges[k].x0;
-        g->sy = edges[k].y1 - edges[k].y0;
-        g->num_t = g->ax * g->sy - g->ay * g->sx;
-        g->slack_a = ANGLE_MERGE * hypot(g->ax, g->ay);
-        g->slack_b = ANGLE_MERGE * hypot(g->ax + g->sx, g->ay + g->sy);
     }
 
     /* Angular buckets: each edge is listed in the buckets its angular span (as seen from

@@ -44,8 +44,7 @@ class Feasibility:
         self.radius = radius
         self.separation = 2.0 * radius if separation is None else separation
         self.max_step = max_step
-        self.polygons = [np.asarray(p, dtype=float) for p in polygons]  # as reported, robot order
-        self._rings = [np.ascontiguousarray(p, dtype=float).reshape(-1, 2) for p in self.polygons]
+        self.polygons = [np.ascontiguousarray(p, dtype=float).reshape(-1, 2) for p in polygons]  # as reported, robot order
         self._packed: tuple[np.ndarray, np.ndarray] | None = None  # every ring in one array, and offsets: for __call__
 
     def robot_ok(self, i: int, points: np.ndarray) -> np.ndarray:
@@ -55,7 +54,7 @@ class Feasibility:
         farther than ``radius`` from each of its edges; compiled (``_kernels.c``).
         """
         pts = np.ascontiguousarray(points, dtype=float).reshape(-1, 2)
-        ok = _safe_points(self._rings[i], pts, float(self.radius))
+        ok = _safe_points(self.polygons[i], pts, float(self.radius))
         return np.frombuffer(ok, dtype=np.uint8).astype(bool)
 
     def limit(self, positions: np.ndarray, wanted: np.ndarray) -> np.ndarray:
@@ -89,11 +88,11 @@ class Feasibility:
         n, m, _ = c.shape
         if n == 0 or m == 0:
             return np.ones(n, dtype=bool)
-        if m != len(self._rings):
-            raise ValueError(f"candidates are for {m} robots, the polygons for {len(self._rings)}")
+        if m != len(self.polygons):
+            raise ValueError(f"candidates are for {m} robots, the polygons for {len(self.polygons)}")
         if self._packed is None:
-            starts = np.concatenate([[0], np.cumsum([len(r) for r in self._rings])]).astype(np.int64)
-            self._packed = (np.concatenate([*self._rings, np.empty((0, 2))]), starts)
+            starts = np.concatenate([[0], np.cumsum([len(r) for r in self.polygons])]).astype(np.int64)
+            self._packed = (np.concatenate([*self.polygons, np.empty((0, 2))]), starts)
         rings, offsets = self._packed
         ok = _feasible(rings, offsets, c, float(self.radius), float(self.separation))
         return np.frombuffer(ok, dtype=np.uint8).astype(bool)
