@@ -58,7 +58,9 @@ class Proc:
         deadline = time.monotonic() + timeout
         while text not in self.stderr + self.stdout:
             if self.popen.poll() is not None or time.monotonic() > deadline:
-                raise AssertionError(f"never printed {text!r}; stderr so far:\n{self.stderr}")
+                status = self.popen.poll()
+                how = "timed out" if status is None else f"exited with status {status}"
+                raise AssertionError(f"never printed {text!r} ({how}); stderr so far:\n{self.stderr}\nstdout so far:\n{self.stdout}")
             time.sleep(0.05)
 
     def wait(self, timeout: float) -> int:
