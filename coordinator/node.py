@@ -216,6 +216,8 @@ class CoordinatorNode:
                 if not self._pump(deadline):
                     break  # resuming: go on with the robots that are still there
             self._event("ready", detail=f"team of {len(self.team)} ready")
+            if self.say:
+                self.say(f"coordinator: team of {len(self.team)} ready, stepping from step {self.start_step}")
             for k in range(self.start_step, self.core.iterations):
                 team = self._gather(k)
                 if self.core.set_team(team):

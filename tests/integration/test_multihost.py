@@ -105,26 +105,31 @@ def test_a_swarm_across_three_hosts_and_a_router_equals_swarm_sim(cli, hosts, ce
     assert J == _sim_J(cli, tmp_path, 120)
 
 
+ITERATIONS = 1500
+
+
 def test_a_host_cut_off_for_two_seconds_loses_its_robots_which_rejoin(cli, hosts, certs, router, tmp_path):
     out = tmp_path / "run.mcap"
-    recorder, coordinator, robots = _swarm(cli, hosts, certs, "hosts", 300, out)
-    coordinator.wait_for_output("coordinator: step", 60)  # it says its progress every few seconds once it steps
+    # Long enough that the team of two cannot finish it during the cut: 300 steps
+    # once took under 5 s, so the cut came after the run.
+    recorder, coordinator, robots = _swarm(cli, hosts, certs, "hosts", ITERATIONS, out)
+    coordinator.wait_for_output("coordinator: team of 4 ready", 60)
     hosts.link("a", up=False)
     time.sleep(2.0)
     hosts.link("a", up=True)
     for p in [coordinator, *robots, recorder]:
         assert p.wait(180) == 0, p.stderr + p.stdout
     log = parse_run(read_recording(out))
-    assert log.steps == list(range(300))  # the run completed
+    assert log.steps == list(range(ITERATIONS))  # the run completed
     events = [(e.kind, e.robot_id, e.step) for e in log.events if e.source == "coordinator" and e.kind in ("lost", "joined", "stale")]
     for rid in ROBOTS["a"]:
         lost = [k for kind, r, k in events if r == rid and kind in ("lost", "stale")]
         joined = [k for kind, r, k in events if r == rid and kind == "joined"]
         assert lost and joined and joined[0] > lost[0], events  # lost when cut off, back after
-        assert all(rid in log.targets[k].robot_ids for k in range(joined[0], 300))  # and in the team to the end
+        assert all(rid in log.targets[k].robot_ids for k in range(joined[0], ITERATIONS))  # and in the team to the end
     assert not [e for e in events if e[1] in ROBOTS["b"]], events  # host b was never cut off
     back = max(k for kind, r, k in events if kind == "joined")
-    assert back < 300
+    assert back < ITERATIONS - 100  # and rejoined well before the end
 
 
 def test_two_sites_through_chained_routers_equal_swarm_sim(cli, hosts, certs, router, tmp_path):
