@@ -46,12 +46,16 @@ LIVELINESS_SCHEMA = {
 
 
 def schema_for_key(key: str) -> str:
-    """Which message type a key carries: robot_state, targets, event, liveliness or raw."""
+    """Which message type a key carries: robot_state, decision, targets, coverage, event, liveliness or raw."""
     parts = key.split("/")
     if keys.parse_robot_state(key):
         return "robot_state"
     if len(parts) == 4 and parts[2:] == ["coordinator", "targets"]:
         return "targets"
+    if keys.parse_decision(key):
+        return "decision"
+    if len(parts) == 4 and parts[2:] == ["coordinator", "coverage"]:
+        return "coverage"
     if len(parts) == 4 and parts[2] == "event":
         return "event"
     if keys.parse_alive(key):

@@ -23,7 +23,7 @@ from swarm.domain.errors import LogError, ProtocolError, ScenarioError
 from swarm.domain.scenario import Scenario, parse_scenario
 from transport import keys
 from transport.bus import Bus, key_matches
-from transport.messages import Event, RobotState, Targets, decode
+from transport.messages import Coverage, Decision, Event, Message, RobotState, Targets, decode
 
 __all__ = ["RecordedProgress", "RunLog", "drops_in_words", "parse_run", "progress_of", "publish", "scenario_of", "summarize"]
 
@@ -53,6 +53,8 @@ class RunLog:
     targets: dict[int, Targets] = field(default_factory=dict)  # the first recorded for each step
     repeated_targets: dict[int, list[Targets]] = field(default_factory=dict)  # later ones for a step (a resend, a resume, a spoof)
     events: list[Event] = field(default_factory=list)
+    decisions: dict[str, dict[int, Decision]] = field(default_factory=dict)  # distributed runs: per robot, per step, the first recorded
+    coverage: dict[int, Coverage] = field(default_factory=dict)  # distributed runs: the monitor's J, the first recorded per step
     malformed: Counter[str] = field(default_factory=Counter)
     duplicates: int = 0
 
@@ -73,6 +75,10 @@ def misaddressed(m: Recorded, msg: object) -> str | None:
         ok = keys.parse_robot_state(m.topic) == msg.robot_id
     elif isinstance(msg, Targets):
         ok = m.kind == "targets"
+    elif isinstance(msg, Decision):
+        ok = keys.parse_decision(m.topic) == msg.robot_id
+    elif isinstance(msg, Coverage):
+        ok = m.kind == "coverage"
     elif isinstance(msg, Event):
         ok = keys.parse_event(m.topic) == msg.source
     else:
@@ -80,7 +86,7 @@ def misaddressed(m: Recorded, msg: object) -> str | None:
     return None if ok else "spoofed_key"
 
 
-def decode_recorded(m: Recorded, malformed: Counter[str]) -> RobotState | Targets | Event | None:
+def decode_recorded(m: Recorded, malformed: Counter[str]) -> Message | None:
     """The message of a recorded state, targets or event record; None for anything else,
     and for what fails to decode or is on a key that may not carry it (counted in
     ``malformed`` by reason)."""
@@ -115,6 +121,17 @@ def parse_run(rec: Recording | RecordingStream) -> RunLog:
                 log.targets[msg.step] = msg
         elif isinstance(msg, Event):
             log.events.append(msg)
+        elif isinstance(msg, Decision):
+            mine = log.decisions.setdefault(msg.robot_id, {})
+            if msg.step in mine:
+                log.duplicates += 1
+            else:
+                mine[msg.step] = msg
+        elif isinstance(msg, Coverage):
+            if msg.step in log.coverage:
+                log.duplicates += 1
+            else:
+                log.coverage[msg.step] = msg
     return log
 
 

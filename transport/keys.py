@@ -1,7 +1,9 @@
 """Key expressions, built in one place and namespaced by a run id.
 
     swarm/<run>/robot/<id>/state      RobotState, one per robot per step
+    swarm/<run>/robot/<id>/decision   Decision, one per robot per step (distributed runs)
     swarm/<run>/coordinator/targets   Targets, one per step
+    swarm/<run>/coordinator/coverage  Coverage, one per step (distributed runs: the monitor's J)
     swarm/<run>/event/<source>        Event (ready, done, lost, ...)
     swarm/<run>/alive/<role>[/<id>]   liveliness tokens
 """
@@ -17,6 +19,10 @@ __all__ = [
     "robot_space",
     "robot_state",
     "robot_states",
+    "decision",
+    "decisions",
+    "coverage",
+    "parse_decision",
     "targets",
     "event",
     "events",
@@ -59,6 +65,18 @@ def robot_states(run: str) -> str:
     return f"{ROOT}/{check_name(run, 'run id')}/robot/*/state"
 
 
+def decision(run: str, robot_id: str) -> str:
+    return f"{ROOT}/{check_name(run, 'run id')}/robot/{check_name(robot_id, 'robot id')}/decision"
+
+
+def decisions(run: str) -> str:
+    return f"{ROOT}/{check_name(run, 'run id')}/robot/*/decision"
+
+
+def coverage(run: str) -> str:
+    return f"{ROOT}/{check_name(run, 'run id')}/coordinator/coverage"
+
+
 def targets(run: str) -> str:
     return f"{ROOT}/{check_name(run, 'run id')}/coordinator/targets"
 
@@ -84,6 +102,14 @@ def parse_robot_state(key: str) -> str | None:
     """The robot id in a robot-state key, or None if the key is not one."""
     parts = key.split("/")
     if len(parts) == 5 and parts[0] == ROOT and parts[2] == "robot" and parts[4] == "state":
+        return parts[3]
+    return None
+
+
+def parse_decision(key: str) -> str | None:
+    """The robot id in a decision key, or None if the key is not one."""
+    parts = key.split("/")
+    if len(parts) == 5 and parts[0] == ROOT and parts[2] == "robot" and parts[4] == "decision":
         return parts[3]
     return None
 

@@ -29,6 +29,9 @@ __all__ = [
     "RobotState",
     "Targets",
     "Event",
+    "Decision",
+    "Coverage",
+    "Message",
     "EVENT_KINDS",
     "decode",
     "MESSAGE_TYPES",
@@ -298,14 +301,124 @@ class Event:
         )
 
 
-MESSAGE_TYPES: dict[str, type[RobotState] | type[Targets] | type[Event]] = {
+@dataclass(frozen=True, slots=True, eq=False)
+class Decision:
+    """A robot's own decision in a distributed run, with the inputs it was made from.
+
+    target: (2,) where the robot chose to go after ``step``, metres; J: the
+    coverage estimate it optimised (its own polygon's share of the area that
+    no neighbour it used sees). used: the neighbour states it used, as
+    (robot id, step) pairs, so a replay can re-derive the decision from the
+    recording whatever the interleaving was.
+    """
+
+    TYPE: ClassVar[str] = "decision"
+    robot_id: str
+    step: int
+    target: tuple[float, float]
+    J: float
+    used: tuple[tuple[str, int], ...] = ()
+    t_ns: int = 0
+
+    def to_msgpack(self) -> bytes:
+        return _pack(
+            {
+                "v": SCHEMA_VERSION,
+                "type": self.TYPE,
+                "robot_id": self.robot_id,
+                "step": self.step,
+                "target": [float(self.target[0]), float(self.target[1])],
+                "J": float(self.J),
+                "used": [[rid, k] for rid, k in self.used],
+                "t_ns": self.t_ns,
+            }
+        )
+
+    @classmethod
+    def from_msgpack(cls, data: bytes) -> Decision:
+        obj = _unpack(data, cls.TYPE)
+        target = _points(_field(obj, "target", list), "target", 1)
+        if target.shape != (1, 2):
+            raise ProtocolError("bad_shape", "field 'target': expected [x, y]")
+        used_raw = _field(obj, "used", list)
+        if len(used_raw) > MAX_ROBOTS:
+            raise ProtocolError("too_large", f"{len(used_raw)} neighbours used exceeds {MAX_ROBOTS}")
+        used: list[tuple[str, int]] = []
+        for u in used_raw:
+            if not isinstance(u, list) or len(u) != 2:
+                raise ProtocolError("bad_shape", "field 'used': expected [robot id, step] pairs")
+            used.append((_id(u[0], "used"), _step({"step": u[1]})))
+        if len({rid for rid, _ in used}) != len(used):
+            raise ProtocolError("bad_id", "duplicate robot id in 'used'")
+        return cls(
+            robot_id=_id(obj.get("robot_id"), "robot_id"),
+            step=_step(obj),
+            target=(float(target[0, 0]), float(target[0, 1])),
+            J=_fraction(obj),
+            used=tuple(used),
+            t_ns=_field(obj, "t_ns", int),
+        )
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, Decision) and (self.robot_id, self.step, self.target, self.J, self.used, self.t_ns) == (
+            other.robot_id, other.step, other.target, other.J, other.used, other.t_ns
+        )  # fmt: skip
+
+
+@dataclass(frozen=True, slots=True)
+class Coverage:
+    """The team's J at one step of a distributed run, as the monitor measured it.
+
+    J: coverage of the union of the step's polygons of ``robot_ids`` (team
+    order), a fraction of the free area. The monitor decides nothing; this is
+    for the log, the summary and the viewer.
+    """
+
+    TYPE: ClassVar[str] = "coverage"
+    step: int
+    robot_ids: tuple[str, ...]
+    J: float
+    final: bool = False
+    t_ns: int = 0
+
+    def to_msgpack(self) -> bytes:
+        return _pack(
+            {"v": SCHEMA_VERSION, "type": self.TYPE, "step": self.step, "robot_ids": list(self.robot_ids), "J": float(self.J), "final": self.final, "t_ns": self.t_ns}
+        )
+
+    @classmethod
+    def from_msgpack(cls, data: bytes) -> Coverage:
+        obj = _unpack(data, cls.TYPE)
+        ids = _field(obj, "robot_ids", list)
+        if len(ids) > MAX_ROBOTS:
+            raise ProtocolError("too_large", f"{len(ids)} robots exceeds {MAX_ROBOTS}")
+        ids = tuple(_id(i, "robot_ids") for i in ids)
+        if len(set(ids)) != len(ids):
+            raise ProtocolError("bad_id", "duplicate robot id in 'robot_ids'")
+        return cls(step=_step(obj), robot_ids=ids, J=_fraction(obj), final=_field(obj, "final", bool), t_ns=_field(obj, "t_ns", int))
+
+
+def _fraction(obj: dict[str, Any]) -> float:
+    J = _field(obj, "J", (float, int))
+    if not math.isfinite(J):
+        raise ProtocolError("non_finite", f"field 'J': {J!r}")
+    if J < 0.0:
+        raise ProtocolError("out_of_range", f"field 'J': {J!r} is negative (a fraction of the area)")
+    return float(J)
+
+
+Message = RobotState | Targets | Event | Decision | Coverage
+
+MESSAGE_TYPES: dict[str, type[Message]] = {
     RobotState.TYPE: RobotState,
     Targets.TYPE: Targets,
     Event.TYPE: Event,
+    Decision.TYPE: Decision,
+    Coverage.TYPE: Coverage,
 }
 
 
-def decode(data: bytes) -> RobotState | Targets | Event:
+def decode(data: bytes) -> Message:
     """Decode any message by its ``type`` field."""
     try:
         head = msgpack.unpackb(data, raw=False) if len(data) <= MAX_MESSAGE_BYTES else None
@@ -363,6 +476,27 @@ JSON_SCHEMAS: dict[str, dict[str, Any]] = {
             "robot_id": {"type": "string"},
             "step": {"type": "integer"},
             "detail": {"type": "string"},
+            "t_ns": {"type": "integer"},
+        },
+    ),
+    Decision.TYPE: _schema(
+        "swarm.Decision",
+        {
+            "robot_id": {"type": "string"},
+            "step": {"type": "integer"},
+            "target": {"type": "array", "items": {"type": "number"}, "minItems": 2, "maxItems": 2},
+            "J": {"type": "number"},
+            "used": {"type": "array", "items": {"type": "array", "prefixItems": [{"type": "string"}, {"type": "integer"}], "minItems": 2, "maxItems": 2}},
+            "t_ns": {"type": "integer"},
+        },
+    ),
+    Coverage.TYPE: _schema(
+        "swarm.Coverage",
+        {
+            "step": {"type": "integer"},
+            "robot_ids": {"type": "array", "items": {"type": "string"}},
+            "J": {"type": "number"},
+            "final": {"type": "boolean"},
             "t_ns": {"type": "integer"},
         },
     ),

@@ -135,7 +135,7 @@ def publish_rights(name: str, run: str) -> dict[str, list[str]]:
     if name == "launcher":
         return {}
     if name == "coordinator":
-        return {"put": [keys.targets(run), keys.event(run, name)], "liveliness_token": [keys.alive(run, name)]}
+        return {"put": [keys.targets(run), keys.coverage(run), keys.event(run, name)], "liveliness_token": [keys.alive(run, name)]}
     if name == "recorder":
         return {"put": [keys.event(run, name)], "liveliness_token": [keys.alive(run, name)]}
     if name == "viewer":

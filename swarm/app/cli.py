@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from swarm.app.common import DEFAULT_SCENARIO, Progress, claim_out_dir
+from swarm.app.common import DEFAULT_SCENARIO, Progress, claim_out_dir, distributed_scenario
 from swarm.domain.errors import ScenarioError, SwarmError
 from swarm.domain.plugins import describe, optimizer_names
 from swarm.domain.scenario import Scenario, builtin_names, load_scenario
@@ -37,13 +37,21 @@ def sim_main(
     out: Path | None = None,
     force: bool = False,
     quiet: bool = False,
+    distributed: bool = False,
 ) -> dict[str, object]:
-    """``swarm sim``: run the loop in one process and write ``out/summary.json``."""
-    from swarm.app.sim import simulate
+    """``swarm sim``: run the loop in one process and write ``out/summary.json``.
+
+    ``distributed``: every robot decides for itself, in lockstep (what
+    ``swarm run --distributed --lockstep`` does over processes).
+    """
+    from swarm.app.sim import simulate, simulate_distributed
 
     sc = _scenario_with_overrides(scenario, algorithm, iterations, seed)
+    if distributed:
+        sc = distributed_scenario(sc, algorithm)
     out = claim_out_dir(out, sc, force=force)
-    result = simulate(sc, progress=Progress(f"sim {sc.name} ({sc.optimizer.algorithm}, seed {sc.seed})", enabled=not quiet))
+    how = f"distributed {sc.optimizer.algorithm}" if distributed else sc.optimizer.algorithm
+    result = (simulate_distributed if distributed else simulate)(sc, progress=Progress(f"sim {sc.name} ({how}, seed {sc.seed})", enabled=not quiet))
     path = result.write(out)
     if not quiet:
         print(f"J: first {result.J[0]:.4f}  best {max(result.J):.4f}  last {result.J[-1]:.4f}  ({result.loop_s:.2f} s loop)")
@@ -165,6 +173,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("sim", help="run the whole loop in one process")
     _add_run_options(p)
+    p.add_argument("--distributed", action="store_true", help="every robot decides for itself (in lockstep), no coordinator: what 'swarm run --distributed --lockstep' does")
 
     p = sub.add_parser("scenarios", help="list the built-in scenarios, or generate a random environment")
     p.add_argument("--json", action="store_true", help="print JSON")
@@ -192,7 +201,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _dispatch(args: argparse.Namespace) -> int:
     if args.command == "sim":
-        sim_main(args.scenario, algorithm=args.algorithm, iterations=args.iterations, seed=args.seed, out=args.out, force=args.force, quiet=args.quiet)
+        sim_main(args.scenario, algorithm=args.algorithm, iterations=args.iterations, seed=args.seed, out=args.out, force=args.force, quiet=args.quiet, distributed=args.distributed)
         return 0
     if args.command == "scenarios" and args.generate:
         text = generate_main(args.generate, seed=args.seed, out=args.out)

@@ -175,6 +175,16 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
     return load_scenario(args.scenario).replace(algorithm=args.algorithm, iterations=args.iterations, seed=args.seed)
 
 
+def distributed_scenario(sc: Scenario, algorithm: str | None) -> Scenario:
+    """``sc`` with the controller every robot runs in a distributed run; ``algorithm``: the one asked for, if any."""
+    from robot_agent.distributed import per_robot_algorithm
+
+    try:
+        return sc.replace(algorithm=per_robot_algorithm(sc.optimizer.algorithm, explicit=algorithm is not None))
+    except ValueError as exc:
+        raise SwarmError(str(exc)) from exc
+
+
 def check_run_id(run_id: str) -> str:
     from transport import keys
 

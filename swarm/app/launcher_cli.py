@@ -22,6 +22,7 @@ from swarm.app.common import (
     check_port_free,
     check_run_id,
     claim_out_dir,
+    distributed_scenario,
     parse_hostport,
     say_if_unlinked,
     roles,
@@ -30,7 +31,7 @@ from swarm.app.common import (
 )
 from swarm.domain.errors import SwarmError, ScenarioError
 from swarm.domain.plugins import optimizer_names
-from swarm.domain.scenario import load_scenario
+from swarm.domain.scenario import Mission, Scenario, load_scenario
 
 __all__ = ["add_parsers", "dispatch", "run_main", "robot_main", "coordinator_main", "record_main", "router_main", "view_main"]
 
@@ -126,6 +127,10 @@ def robot_main(args: argparse.Namespace) -> int:
     ids = list(sc.ids)
     if args.id not in ids:
         raise ScenarioError(sc.source, [f"--id {args.id!r} is not in the team ({', '.join(ids)})"])
+    if args.lockstep and not args.distributed:
+        raise SwarmError("--lockstep: only with --distributed (a centralized run is always in lockstep with its coordinator)")
+    if args.distributed:
+        return _peer_main(args, distributed_scenario(sc, args.algorithm))
     core = make_robot(sc, ids.index(args.id), sc.world())
     with ZenohBus(transport_options(args)) as bus:
         say_if_unlinked(bus, args.connect, f"robot {args.id}")
@@ -143,6 +148,29 @@ def robot_main(args: argparse.Namespace) -> int:
     return 0
 
 
+def _peer_main(args: argparse.Namespace, sc: Scenario) -> int:
+    """``swarm robot --distributed``: a robot that decides its own moves (robot_agent.peer)."""
+    from robot_agent.distributed import DistributedPlanner
+    from robot_agent.peer import MAX_AGE, PeerAgent
+    from swarm.app.sim import make_robot
+    from transport.zenoh_bus import ZenohBus
+
+    max_age = args.max_age if args.max_age is not None else (10 * MAX_AGE if args.lockstep else MAX_AGE)
+    if not 0.01 <= max_age <= 3600:  # also refuses nan
+        raise SwarmError(f"--max-age {max_age}: must be between 0.01 and 3600 seconds")
+    core = make_robot(sc, list(sc.ids).index(args.id), sc.world())
+    planner = DistributedPlanner(sc.mission(), args.id, lag=0 if args.lockstep else 1)
+    with ZenohBus(transport_options(args)) as bus:
+        say_if_unlinked(bus, args.connect, f"robot {args.id}")
+        agent = PeerAgent(
+            core, planner, bus, run=check_run_id(args.run_id), team=sc.ids, iterations=sc.optimizer.iterations, lockstep=args.lockstep,
+            comm_radius=sc.comm_radius, max_age=max_age, wait_for=roles(args.wait_for), startup_timeout=args.startup_timeout, join=args.join,
+        )  # fmt: skip
+        steps = agent.run()
+    print(f"robot {args.id}: {steps} steps (distributed), {core.distance:.3f} m driven, dropped {dict(agent.drops) or 'none'}")
+    return 0
+
+
 def coordinator_main(args: argparse.Namespace) -> int:
     from swarm.app.launcher import watch_parent
 
@@ -155,6 +183,10 @@ def coordinator_main(args: argparse.Namespace) -> int:
         raise SwarmError(f"--step-timeout {args.step_timeout}: must be between 0.05 and 86400 seconds")
     sc = scenario_from_args(args)
     mission = sc.mission()  # the team, settings and free area: never the obstacles
+    if args.monitor:
+        if args.resume is not None:
+            raise SwarmError("--resume and --monitor: a monitor has nothing to resume (it decides nothing); start a new one")
+        return _monitor_main(args, mission)
     core, start_step = CoordinatorCore(mission), 0
     preload: dict[str, Any] = {}
     last_targets: bytes | None = None
@@ -180,6 +212,23 @@ def coordinator_main(args: argparse.Namespace) -> int:
         )
         J = node.run()
     print(f"coordinator: {len(J)} steps, J last {J[-1]:.4f}, dropped {dict(node.stats.drops) or 'none'}")
+    return 0
+
+
+def _monitor_main(args: argparse.Namespace, mission: Mission) -> int:
+    """``swarm coordinator --monitor``: the team's J of a distributed run, for the log (coordinator.monitor)."""
+    from coordinator.monitor import MonitorNode
+    from transport.zenoh_bus import ZenohBus
+
+    with ZenohBus(transport_options(args)) as bus:
+        say_if_unlinked(bus, args.connect, "monitor")
+        node = MonitorNode(
+            mission, bus, run=check_run_id(args.run_id), wait_for=roles(args.wait_for), startup_timeout=args.startup_timeout,
+            say=lambda line: print(line, file=sys.stderr, flush=True),
+        )  # fmt: skip
+        J = node.run()
+    last = f"J last {J[-1]:.4f}" if J else "no step complete"
+    print(f"monitor: {len(J)} steps, {last}, dropped {dict(node.drops) or 'none'}")
     return 0
 
 
@@ -315,6 +364,9 @@ def add_parsers(sub: Any) -> None:
     add_scenario_arguments(p)
     p.add_argument("--id", required=True, help="which robot of the scenario's team this process is")
     p.add_argument("--join", action="store_true", help="join a run in progress (admitted at the next step)")
+    p.add_argument("--distributed", action="store_true", help="decide this robot's own moves from its neighbours' states; no coordinator")
+    p.add_argument("--lockstep", action="store_true", help="with --distributed: wait for every robot's state of the same step (deterministic)")
+    p.add_argument("--max-age", type=float, metavar="S", help="with --distributed: seconds a silent neighbour is waited for (default 1, lockstep 10)")
     p.add_argument("--wait-for", default="coordinator", help="roles to see before reporting ready (comma-separated)")
     p.add_argument("--startup-timeout", type=float, default=60.0)
     add_transport_arguments(p)
@@ -325,6 +377,7 @@ def add_parsers(sub: Any) -> None:
     p.add_argument("--startup-timeout", type=float, default=60.0)
     p.add_argument("--step-timeout", type=float, default=30.0)
     p.add_argument("--resume", type=Path, metavar="RUN.mcap", help="continue a run whose coordinator died, from its recording")
+    p.add_argument("--monitor", action="store_true", help="observe a distributed run: publish the team's J per step, decide nothing")
     add_transport_arguments(p)
 
     p = sub.add_parser("record", help="record a run's whole key space to MCAP")

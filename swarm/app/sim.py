@@ -19,6 +19,7 @@ import numpy as np
 
 from coordinator.core import CoordinatorCore
 from robot_agent.core import RobotCore
+from robot_agent.distributed import DistributedPlanner, neighbours_within
 from robot_agent.motion import SimMotion
 from robot_agent.sensor import SimSensor
 from swarm.domain.clock import Clock, SystemClock
@@ -26,7 +27,7 @@ from swarm.domain.geometry import World, coverage, visibility_polygon
 from swarm.domain.scenario import Scenario
 from transport.messages import RobotState, Targets
 
-__all__ = ["SimResult", "simulate", "true_coverage", "make_robot", "run_summary"]
+__all__ = ["SimResult", "simulate", "simulate_distributed", "true_coverage", "make_robot", "run_summary"]
 
 Progress = Callable[[int, int, float], None]
 
@@ -109,6 +110,43 @@ def simulate(scenario: Scenario, *, progress: Progress | None = None, clock: Clo
                 rb.act(targets)
         if progress:
             progress(k, K, targets.J)
+    result.loop_s = time.perf_counter() - t1
+    result.distance = [rb.distance for rb in robots]
+    result.wall_s = time.perf_counter() - t0
+    return result
+
+
+def simulate_distributed(scenario: Scenario, *, progress: Progress | None = None, clock: Clock | None = None) -> SimResult:
+    """The distributed variant in lockstep, in this process: ``swarm run --distributed --lockstep``, bit for bit.
+
+    At every step each robot plans from its own state and the same step's
+    states of the robots within the communication radius
+    (:class:`DistributedPlanner`, lag 0), then all move; J is the monitor's,
+    the coverage of every robot's polygon of the step.
+    """
+    t0 = time.perf_counter()
+    clock = clock or SystemClock()
+    world = scenario.world()
+    mission = scenario.mission()
+    robots = [make_robot(scenario, i, world, clock=clock) for i in range(len(scenario.robots))]
+    planners = [DistributedPlanner(mission, rb.robot_id, lag=0) for rb in robots]
+    noisy = scenario.sensor.pose_noise > 0 or scenario.sensor.range_noise > 0
+    result = SimResult(scenario)
+    K = scenario.optimizer.iterations
+    t1 = time.perf_counter()
+    for k in range(K):
+        truth = np.array([rb.motion.position() for rb in robots])
+        states = {rb.robot_id: RobotState.from_msgpack(rb.sense(k).to_msgpack()) for rb in robots}
+        J = coverage([st.polygon for st in states.values()], mission.free_area)
+        result.J.append(J)
+        result.J_true.append(true_coverage(world, truth, scenario.ranges) if noisy else J)
+        result.positions.append(truth.tolist())
+        if k + 1 < K:  # the last step is sensed for the final J, not acted on
+            moves = [planner.plan(k, states[rb.robot_id], neighbours_within(states[rb.robot_id], states, mission.comm_radius))[0] for rb, planner in zip(robots, planners)]
+            for rb, target in zip(robots, moves):
+                rb.act(Targets(step=k, robot_ids=(rb.robot_id,), targets=target[None], J=J))
+        if progress:
+            progress(k, K, J)
     result.loop_s = time.perf_counter() - t1
     result.distance = [rb.distance for rb in robots]
     result.wall_s = time.perf_counter() - t0

@@ -33,6 +33,7 @@ __all__ = [
     "ARC_STEP",
     "World",
     "visibility_polygon",
+    "own_share",
     "coverage",
     "union_area",
     "as_polygon",
@@ -121,6 +122,30 @@ def union_area(polygons: Sequence[np.ndarray | Polygon]) -> float:
     if not geoms:
         return 0.0
     return float(shapely.union_all(geoms).area)
+
+
+def own_share(own: np.ndarray, others: Sequence[np.ndarray]) -> float:
+    """Area of ``own`` that none of ``others`` covers, square metres (vertex arrays, metres).
+
+    Only the polygons whose bounding boxes meet ``own``'s take part: the others
+    cannot change it. This is what one robot adds to the team's union.
+    """
+    mine = as_polygon(own)
+    if mine.is_empty:
+        return 0.0
+    mine = mine if mine.is_valid else shapely.make_valid(mine)
+    x0, y0, x1, y1 = mine.bounds
+    near = []
+    for o in others:
+        if len(o) < 3:
+            continue
+        lo, hi = o.min(axis=0), o.max(axis=0)
+        if lo[0] <= x1 and hi[0] >= x0 and lo[1] <= y1 and hi[1] >= y0:
+            g = as_polygon(o)
+            near.append(g if g.is_valid else shapely.make_valid(g))
+    if not near:
+        return float(mine.area)
+    return float(mine.difference(shapely.union_all(near)).area)
 
 
 def coverage(polygons: Sequence[np.ndarray | Polygon], free_area: float) -> float:

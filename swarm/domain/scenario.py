@@ -84,6 +84,7 @@ class Mission:
     bounds: tuple[float, float, float, float]  # (xmin, ymin, xmax, ymax) of the operating area, metres
     pose_noise: float = 0.0  # std of each robot's localisation error, metres (the GPS spec)
     max_step: float = DEFAULT_MAX_STEP  # the most a robot moves in one step, metres (every controller)
+    comm_radius: float = math.inf  # distributed runs: a robot uses the states of robots this close, metres
 
     @property
     def separation(self) -> float:
@@ -107,6 +108,7 @@ class Scenario:
     sensor: SensorSettings = field(default_factory=SensorSettings)
     radius: float = 0.15
     max_step: float = DEFAULT_MAX_STEP  # metres per step, straight, for every controller
+    comm_radius: float = math.inf  # distributed runs: a robot hears robots this close, metres
     source: str = "<memory>"  # file path or "builtin:<name>"
     text: str = ""  # the TOML it was loaded from, verbatim
 
@@ -141,6 +143,7 @@ class Scenario:
             bounds=(float(xs.min()), float(ys.min()), float(xs.max()), float(ys.max())),
             pose_noise=self.sensor.pose_noise,
             max_step=self.max_step,
+            comm_radius=self.comm_radius,
         )
 
     def replace(self, **changes: Any) -> Scenario:
@@ -198,7 +201,7 @@ _ENV = {"boundary", "obstacles"}
 _ROBOT = {"start", "range", "id"}
 _SENSOR = {f.name for f in dataclasses.fields(SensorSettings)}
 _OPT = {f.name for f in dataclasses.fields(OptimizerSettings)}
-_BODY = {"radius", "max_step"}
+_BODY = {"radius", "max_step", "comm_radius"}
 
 
 class _Problems:
@@ -233,10 +236,12 @@ def _unknown(tbl: Mapping[str, Any], allowed: set[str], where: str, out: _Proble
             out.add(f"{where}{key}" if where else key, f"unknown key (allowed: {', '.join(sorted(allowed))})")
 
 
-def _number(v: object, where: str, out: _Problems) -> float | None:
+def _number(v: object, where: str, out: _Problems, *, allow_inf: bool = False) -> float | None:
     if isinstance(v, bool) or not isinstance(v, int | float):
         out.add(where, f"expected a number, got {_type_name(v)} {v!r}")
         return None
+    if allow_inf and v == math.inf:
+        return math.inf
     if not math.isfinite(v):
         out.add(where, f"must be finite, got {v!r}")
         return None
@@ -380,6 +385,7 @@ def parse_scenario(text: str, *, source: str = "<memory>", default_name: str = "
     body = doc.get("robot", {})
     radius = 0.15
     max_step = DEFAULT_MAX_STEP
+    comm_radius = math.inf
     if not isinstance(body, dict):
         out.add("robot", f"expected a table, got {_type_name(body)}")
     else:
@@ -396,6 +402,12 @@ def parse_scenario(text: str, *, source: str = "<memory>", default_name: str = "
                 out.add("robot.max_step", f"must be positive, got {mv}")
             elif mv is not None:
                 max_step = mv
+        if "comm_radius" in body:
+            cv = _number(body["comm_radius"], "robot.comm_radius", out, allow_inf=True)
+            if cv is not None and not cv > 0:
+                out.add("robot.comm_radius", f"must be positive (inf: every robot hears every other), got {cv}")
+            elif cv is not None:
+                comm_radius = cv
 
     robots = _robots(doc.get("robots"), out)
 
@@ -447,6 +459,7 @@ def parse_scenario(text: str, *, source: str = "<memory>", default_name: str = "
         sensor=sensor,
         radius=radius,
         max_step=max_step,
+        comm_radius=comm_radius,
         source=source,
         text=text,
     )

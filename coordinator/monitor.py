@@ -1,0 +1,173 @@
+"""The monitor of a distributed run: the team's J at every step, for the log; it decides nothing.
+
+It hears the robots' states and publishes, per step, the coverage of the
+union of that step's polygons (:class:`Coverage`, in team order) on
+``swarm/<run>/coordinator/coverage``. No robot listens to it: if it dies the
+robots go on, and the J it did not publish can be computed from the recorded
+states afterwards (the summary does).
+
+A step is complete once every live robot has reported it, or once a robot
+has reported a step two later (a robot that missed it was aged out by its
+neighbours too), or after ``quiet`` seconds with nothing new. The run is over
+when every robot of the team said "done" or is gone; the monitor then says
+"done" as the coordinator of a centralized run does, so the recorder and
+the launcher know it.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Callable, Sequence
+from typing import Any
+
+from swarm.domain.clock import Clock, SystemClock
+from swarm.domain.errors import ProtocolError
+from swarm.domain.geometry import coverage
+from swarm.domain.scenario import Mission
+from transport import keys
+from transport.bus import Bus
+from transport.inbox import Drops, Inbox
+from transport.messages import Coverage, Event, RobotState
+from transport.presence import wait_for_departure, wait_for_roles
+
+__all__ = ["MonitorNode"]
+
+
+class MonitorNode:
+    def __init__(
+        self,
+        mission: Mission,
+        bus: Bus,
+        *,
+        run: str,
+        wait_for: Sequence[str] = (),
+        startup_timeout: float = 60.0,
+        quiet: float = 2.0,
+        clock: Clock | None = None,
+        say: Callable[[str], None] | None = None,
+        say_every: float = 5.0,
+    ) -> None:
+        self.mission = mission
+        self.bus = bus
+        self.run_id = run
+        self.wait_for = tuple(wait_for)
+        self.startup_timeout = startup_timeout
+        self.quiet = quiet
+        self.clock = clock or SystemClock()
+        self.say = say
+        self.say_every = say_every
+        self.ids = tuple(r.id for r in mission.robots)
+        self.iterations = mission.optimizer.iterations
+        self.inbox = Inbox()
+        self.drops = Drops()
+        self.J: list[float] = []
+        self._pending: dict[int, dict[str, RobotState]] = {}
+        self._newest: dict[str, int] = {}
+        self._alive: set[str] = set()
+        self._done: set[str] = set()
+        self._seen: set[str] = set()  # robots ever alive
+        self.next_step = 0
+
+    def _event(self, kind: str, step: int = -1, detail: str = "") -> None:
+        ev = Event(kind=kind, source="coordinator", step=step, detail=detail, t_ns=self.clock.now_ns())
+        self.bus.publish(keys.event(self.run_id, "coordinator"), ev.to_msgpack())
+
+    def run(self) -> list[float]:
+        """Follow the run to its end; returns the J published, one per step."""
+        subs = [
+            self.bus.subscribe(keys.robot_states(self.run_id), self.inbox.callback("state")),
+            self.bus.subscribe(keys.events(self.run_id), self.inbox.callback("event")),
+            self.bus.watch_tokens(keys.alive(self.run_id, "robot") + "/*", self.inbox.callback("alive")),
+        ]
+        token = self.bus.declare_token(keys.alive(self.run_id, "coordinator"))
+        try:
+            wait_for_roles(self.bus, self.run_id, self.wait_for, self.startup_timeout, who="monitor")
+            self._event("ready", detail=f"monitoring a distributed team of {len(self.ids)}")
+            deadline = time.monotonic() + self.startup_timeout
+            while not self._seen and time.monotonic() < deadline:
+                if (item := self.inbox.get(0.2)) is not None:
+                    self._take(item)
+            last_news = time.monotonic()
+            next_say = last_news + self.say_every
+            while self.next_step < self.iterations:
+                item = self.inbox.get(0.2)
+                if item is not None:
+                    self._take(item)
+                    last_news = time.monotonic()
+                stalled = time.monotonic() - last_news > self.quiet
+                while self.next_step < self.iterations and self._complete(self.next_step, stalled=stalled):
+                    self._publish(self.next_step)
+                    stalled = False
+                if self._seen and self._seen <= self._done | (self._seen - self._alive) and not self._pending:
+                    break  # everyone is done or gone
+                if self.say and time.monotonic() >= next_say:
+                    J = f"  J={self.J[-1]:.4f}" if self.J else ""
+                    self.say(f"monitor: step {self.next_step}/{self.iterations}{J}  robots alive {len(self._alive)}/{len(self.ids)}")
+                    next_say = time.monotonic() + self.say_every
+            self._event("done", step=self.next_step - 1, detail=json.dumps({"dropped": dict(sorted(self.drops.items())), "distributed": True}))
+            if "recorder" in self.wait_for:
+                wait_for_departure(self.bus, self.run_id, "recorder", 5.0)
+            return self.J
+        finally:
+            for s in subs:
+                s.close()
+            token.close()
+
+    def _complete(self, k: int, *, stalled: bool) -> bool:
+        have = self._pending.get(k, {})
+        if not have:
+            return False
+        if stalled or max(self._newest.values(), default=-1) >= k + 2:
+            return True
+        waiting = [rid for rid in self._alive if rid not in have and rid not in self._done and self._newest.get(rid, k) <= k]
+        return not waiting
+
+    def _publish(self, k: int) -> None:
+        have = self._pending.pop(k)
+        team = tuple(rid for rid in self.ids if rid in have)
+        J = coverage([have[rid].polygon for rid in team], self.mission.free_area)
+        self.J.append(J)
+        msg = Coverage(step=k, robot_ids=team, J=J, final=k + 1 >= self.iterations, t_ns=self.clock.now_ns())
+        self.bus.publish(keys.coverage(self.run_id), msg.to_msgpack())
+        self.next_step = k + 1
+
+    def _take(self, item: tuple[str, Any]) -> None:
+        kind, value = item
+        if kind == "alive":
+            key, up = value
+            parsed = keys.parse_alive(key)
+            if parsed is not None and parsed[0] == "robot" and parsed[1] in self.ids:
+                (self._alive.add if up else self._alive.discard)(parsed[1])
+                self._seen.add(parsed[1])
+            return
+        key, payload = value
+        if kind == "event":
+            try:
+                ev = Event.from_msgpack(payload)
+            except ProtocolError:
+                return
+            if ev.kind == "done" and ev.source in self.ids and keys.parse_event(key) == ev.source:
+                self._done.add(ev.source)
+            return
+        rid = keys.parse_robot_state(key)
+        try:
+            st = RobotState.from_msgpack(payload)
+        except ProtocolError as exc:
+            self.drops[f"malformed:{exc.reason}"] += 1
+            return
+        if rid != st.robot_id or rid not in self.ids:
+            self.drops["spoofed_key" if rid != st.robot_id else "not_in_team"] += 1
+            return
+        if st.step < self.next_step:
+            self.drops["late"] += 1
+            return
+        if st.step >= self.iterations:
+            self.drops["beyond_the_run"] += 1
+            return
+        step = self._pending.setdefault(st.step, {})
+        if rid in step:
+            self.drops["duplicate"] += 1
+            return
+        step[rid] = st
+        self._newest[rid] = max(self._newest.get(rid, -1), st.step)

@@ -1,0 +1,222 @@
+"""The robot process loop of a distributed run: sense, hear the neighbours, decide, move.
+
+No coordinator is in the loop. Each step a robot publishes its state, waits
+only for its neighbours (the robots of the team it last heard within the
+communication radius), and decides its move itself with a
+:class:`DistributedPlanner`; it publishes that decision, with the neighbour
+states it used, and moves. Rules of the wait:
+
+- lockstep (``lockstep=True``): every live robot's state of this very step, so
+  the run is deterministic and ``swarm sim --distributed`` reproduces it;
+- otherwise, bounded lag: every live neighbour's newest state must be at most
+  one step behind; the freshest of each is used. Robots step at their own pace,
+  at most a step apart from the neighbours they wait for.
+
+A neighbour whose liveliness token is gone is not waited for; one that is
+alive but silent for ``max_age`` seconds (frozen, cut off) is aged out and
+not waited for until it is heard again. Either way the others go on at once.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from robot_agent.core import RobotCore
+from robot_agent.distributed import DistributedPlanner, used_of
+from swarm.domain.clock import Clock, SystemClock
+from swarm.domain.errors import ProtocolError
+from transport import keys
+from transport.bus import Bus
+from transport.inbox import Drops, Inbox
+from transport.messages import Decision, Event, RobotState, Targets
+from transport.presence import wait_for_departure, wait_for_roles
+
+__all__ = ["PeerAgent", "MAX_AGE"]
+
+MAX_AGE = 1.0  # seconds a live neighbour may stay silent before it is no longer waited for
+_KEEP = 4  # states kept per neighbour (lockstep needs this step's; others may be a step ahead)
+
+
+class PeerAgent:
+    """One robot of a distributed run (see the module docstring)."""
+
+    def __init__(
+        self,
+        core: RobotCore,
+        planner: DistributedPlanner,
+        bus: Bus,
+        *,
+        run: str,
+        team: Sequence[str],
+        iterations: int,
+        lockstep: bool = False,
+        comm_radius: float = math.inf,
+        max_age: float = MAX_AGE,
+        wait_for: Sequence[str] = ("recorder",),
+        startup_timeout: float = 60.0,
+        join: bool = False,
+        linger: float = 5.0,
+        clock: Clock | None = None,
+    ) -> None:
+        self.core = core
+        self.planner = planner
+        self.bus = bus
+        self.run_id = run
+        self.id = core.robot_id
+        self.team = tuple(t for t in team if t != self.id)
+        self.iterations = iterations
+        self.lockstep = lockstep
+        self.comm_radius = comm_radius
+        self.max_age = max_age
+        self.wait_for = tuple(wait_for)
+        self.startup_timeout = startup_timeout
+        self.join = join
+        self.linger = linger
+        self.clock = clock or SystemClock()
+        self.inbox = Inbox()
+        self.drops = Drops()
+        self.steps_done = 0
+        self.step_ends: list[float] = []  # monotonic time each step's move was made: the robot's own pace
+        self._heard: dict[str, dict[int, RobotState]] = {}  # newest states per neighbour, by step
+        self._heard_at: dict[str, float] = {}  # monotonic time of each neighbour's newest state
+        self._alive: set[str] = set()
+        self._aged: set[str] = set()  # silent past max_age: not waited for until heard again
+
+    def _event(self, kind: str, step: int = -1, detail: str = "") -> None:
+        ev = Event(kind=kind, source=self.id, robot_id=self.id, step=step, detail=detail, t_ns=self.clock.now_ns())
+        self.bus.publish(keys.event(self.run_id, self.id), ev.to_msgpack())
+
+    def run(self) -> int:
+        """Run the steps to the scenario's last; returns the number of moves made."""
+        subs = [
+            self.bus.subscribe(keys.robot_states(self.run_id), self.inbox.callback("state")),
+            self.bus.watch_tokens(keys.alive(self.run_id, "robot") + "/*", self.inbox.callback("alive")),
+        ]
+        token = self.bus.declare_token(keys.alive(self.run_id, "robot", self.id))
+        try:
+            wait_for_roles(self.bus, self.run_id, self.wait_for, self.startup_timeout, who=f"robot {self.id}")
+            k = self._start()
+            self._event("joined" if self.join else "ready", step=k, detail=f"distributed, {'lockstep' if self.lockstep else 'bounded lag 1'}, from step {k}")
+            while k < self.iterations:
+                own = self.core.sense(k)
+                self.bus.publish(keys.robot_state(self.run_id, self.id), own.to_msgpack())
+                if k + 1 >= self.iterations:
+                    break  # the last step is sensed for the final J, not acted on
+                neighbours = self._gather(k, own)
+                target, J = self.planner.plan(k, own, neighbours)
+                decision = Decision(self.id, k, (float(target[0]), float(target[1])), J, used_of(neighbours), self.clock.now_ns())
+                self.bus.publish(keys.decision(self.run_id, self.id), decision.to_msgpack())
+                self.core.act(Targets(step=k, robot_ids=(self.id,), targets=np.asarray(target, dtype=float)[None], J=J))
+                self.steps_done += 1
+                self.step_ends.append(time.monotonic())
+                k += 1
+            self._event("done", step=self.iterations - 1, detail=f"{self.steps_done} steps, {self.core.distance:.3f} m driven")
+            if "recorder" in self.wait_for:
+                wait_for_departure(self.bus, self.run_id, "recorder", self.linger)
+            return self.steps_done
+        finally:
+            for s in subs:
+                s.close()
+            token.close()
+
+    def _start(self) -> int:
+        """The first step: 0 once the team's robots are up (or the start-up wait ends); joining, the team's newest step."""
+        deadline = time.monotonic() + self.startup_timeout
+        while time.monotonic() < deadline:
+            if self.join and self._heard:
+                return max(max(steps) for steps in self._heard.values())
+            if not self.join and self._alive >= set(self.team):
+                return 0
+            item = self.inbox.get(min(0.2, deadline - time.monotonic()))
+            if item is not None:
+                self._take(item)
+        if self.join:
+            return 0  # nobody to join: start the run
+        return 0  # the robots not up by now are heard when they come
+
+    def _take(self, item: tuple[str, Any]) -> None:
+        kind, value = item
+        if kind == "alive":
+            key, up = value
+            parsed = keys.parse_alive(key)
+            if parsed is not None and parsed[0] == "robot" and parsed[1] and parsed[1] != self.id:
+                (self._alive.add if up else self._alive.discard)(parsed[1])
+            return
+        key, payload = value
+        rid = keys.parse_robot_state(key)
+        if rid is None or rid == self.id:
+            return
+        try:
+            st = RobotState.from_msgpack(payload)
+        except ProtocolError as exc:
+            self.drops[f"malformed:{exc.reason}"] += 1
+            return
+        if st.robot_id != rid:
+            self.drops["spoofed_key"] += 1
+            return
+        if rid not in self.team:
+            self.drops["not_in_team"] += 1
+            return
+        steps = self._heard.setdefault(rid, {})
+        if st.step in steps:
+            self.drops["duplicate"] += 1
+            return
+        steps[st.step] = st
+        while len(steps) > _KEEP:
+            del steps[min(steps)]
+        self._heard_at[rid] = time.monotonic()
+        self._aged.discard(rid)
+
+    def _near(self, rid: str, own: RobotState, k: int) -> bool:
+        """Whether ``rid`` may be within the communication radius by the states of step k (unknown: yes)."""
+        if math.isinf(self.comm_radius):
+            return True
+        steps = self._heard.get(rid)
+        if not steps:
+            return True
+        st = steps[max(steps)]
+        slack = self.planner.mission.max_step * (2 + max(0, k - st.step))  # how far it and we may have come since
+        return math.hypot(st.pose[0] - own.pose[0], st.pose[1] - own.pose[1]) <= self.comm_radius + slack
+
+    def _ready(self, rid: str, k: int) -> bool:
+        steps = self._heard.get(rid, {})
+        if self.lockstep:
+            return k in steps
+        return bool(steps) and max(steps) >= k - 1
+
+    def _gather(self, k: int, own: RobotState) -> dict[str, RobotState]:
+        """The neighbour states to decide step k from, after waiting as the module docstring says."""
+        while True:
+            now = time.monotonic()
+            for rid in self._alive - self._aged:
+                if now - self._heard_at.get(rid, now) > self.max_age:
+                    self._aged.add(rid)
+                    self.drops["aged_out"] += 1
+            awaited = [rid for rid in self.team if rid in self._alive and rid not in self._aged and not self._ready(rid, k) and self._near(rid, own, k)]
+            if not awaited:
+                break
+            oldest = min(self._heard_at.get(rid, now) for rid in awaited)
+            item = self.inbox.get(max(0.0, oldest + self.max_age - now) + 0.001)
+            if item is None:
+                for rid in awaited:  # never heard at all: its first silence starts now
+                    self._heard_at.setdefault(rid, time.monotonic())
+                continue
+            self._take(item)
+        while (item := self.inbox.get(0.0)) is not None:
+            self._take(item)  # whatever else arrived meanwhile: the freshest counts
+        now = time.monotonic()
+        chosen: dict[str, RobotState] = {}
+        for rid, steps in self._heard.items():
+            if self.lockstep:
+                if k in steps:
+                    chosen[rid] = steps[k]
+            elif now - self._heard_at[rid] <= self.max_age or rid in self._alive and max(steps) >= k - 1:
+                newest = max(s for s in steps if s <= k + 1) if any(s <= k + 1 for s in steps) else None
+                if newest is not None:
+                    chosen[rid] = steps[newest]
+        return {rid: st for rid, st in chosen.items() if math.hypot(st.pose[0] - own.pose[0], st.pose[1] - own.pose[1]) <= self.comm_radius}
