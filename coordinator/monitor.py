@@ -96,8 +96,14 @@ class MonitorNode:
                     self._take(item)
                     last_news = time.monotonic()
                 stalled = time.monotonic() - last_news > self.quiet
-                while self.next_step < self.iterations and self._complete(self.next_step, stalled=stalled):
-                    self._publish(self.next_step)
+                while self.next_step < self.iterations:
+                    if self._complete(self.next_step, stalled=stalled):
+                        self._publish(self.next_step)
+                    elif self._unheard(self.next_step, stalled=stalled):
+                        self.drops["step_unheard"] += 1  # no state of it reached us (we started late, a cut): skip it
+                        self.next_step += 1
+                    else:
+                        break
                     stalled = False
                 if self._seen and self._seen <= self._done | (self._seen - self._alive) and not self._pending:
                     break  # everyone is done or gone
@@ -122,6 +128,12 @@ class MonitorNode:
             return True
         waiting = [rid for rid in self._alive if rid not in have and rid not in self._done and self._newest.get(rid, k) <= k]
         return not waiting
+
+    def _unheard(self, k: int, *, stalled: bool) -> bool:
+        """Step k has no state and never will: later steps are there and complete or beyond waiting for."""
+        if self._pending.get(k) or not self._pending:
+            return False
+        return stalled or max(self._newest.values(), default=-1) >= k + 2
 
     def _publish(self, k: int) -> None:
         have = self._pending.pop(k)

@@ -190,6 +190,8 @@ def summarize(rec: Recording | RecordingStream) -> dict[str, Any]:
         out["team"] = [{"id": r.id, "range": r.range} for r in sc.robots]
     except LogError as exc:
         out["scenario"] = f"unknown ({exc})"
+    if t.distributed:
+        out["distributed"] = True
     steps = sorted(t.J)
     out["steps"] = len(steps)
     if steps:
@@ -232,6 +234,7 @@ class _Tally:
         self.duplicates = 0
         self.done_detail = ""  # of the coordinator's last "done" event
         self.faults: list[Event] = []  # the coordinator's lost, stale and joined events, in order
+        self.distributed = False  # robots' own decisions recorded
 
     def add(self, m: Recorded) -> None:
         if not self.messages:
@@ -248,11 +251,13 @@ class _Tally:
                 self.duplicates += 1
             else:
                 step[msg.robot_id] = msg.pose
-        elif isinstance(msg, Targets):
+        elif isinstance(msg, Targets | Coverage):  # a distributed run's J is the monitor's
             if msg.step in self.J:
                 self.duplicates += 1
             else:
                 self.J[msg.step] = msg.J
+        elif isinstance(msg, Decision):
+            self.distributed = True
         elif isinstance(msg, Event) and msg.source == "coordinator":
             if msg.kind == "done" and msg.detail:
                 self.done_detail = msg.detail

@@ -109,7 +109,7 @@ class PeerAgent:
                     break  # the last step is sensed for the final J, not acted on
                 neighbours = self._gather(k, own)
                 target, J = self.planner.plan(k, own, neighbours)
-                decision = Decision(self.id, k, (float(target[0]), float(target[1])), J, used_of(neighbours), self.clock.now_ns())
+                decision = Decision(self.id, k, (float(target[0]), float(target[1])), J, used_of(neighbours), self.planner.lag, self.clock.now_ns())
                 self.bus.publish(keys.decision(self.run_id, self.id), decision.to_msgpack())
                 self.core.act(Targets(step=k, robot_ids=(self.id,), targets=np.asarray(target, dtype=float)[None], J=J))
                 self.steps_done += 1

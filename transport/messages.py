@@ -309,7 +309,8 @@ class Decision:
     coverage estimate it optimised (its own polygon's share of the area that
     no neighbour it used sees). used: the neighbour states it used, as
     (robot id, step) pairs, so a replay can re-derive the decision from the
-    recording whatever the interleaving was.
+    recording whatever the interleaving was. lag: the most steps a used state
+    could trail this one (0: lockstep), which sets the room kept around them.
     """
 
     TYPE: ClassVar[str] = "decision"
@@ -318,6 +319,7 @@ class Decision:
     target: tuple[float, float]
     J: float
     used: tuple[tuple[str, int], ...] = ()
+    lag: int = 1
     t_ns: int = 0
 
     def to_msgpack(self) -> bytes:
@@ -330,6 +332,7 @@ class Decision:
                 "target": [float(self.target[0]), float(self.target[1])],
                 "J": float(self.J),
                 "used": [[rid, k] for rid, k in self.used],
+                "lag": self.lag,
                 "t_ns": self.t_ns,
             }
         )
@@ -350,18 +353,22 @@ class Decision:
             used.append((_id(u[0], "used"), _step({"step": u[1]})))
         if len({rid for rid, _ in used}) != len(used):
             raise ProtocolError("bad_id", "duplicate robot id in 'used'")
+        lag = _field(obj, "lag", int)
+        if not 0 <= lag <= 64:
+            raise ProtocolError("out_of_range", f"field 'lag': {lag} not in 0..64")
         return cls(
             robot_id=_id(obj.get("robot_id"), "robot_id"),
             step=_step(obj),
             target=(float(target[0, 0]), float(target[0, 1])),
             J=_fraction(obj),
             used=tuple(used),
+            lag=lag,
             t_ns=_field(obj, "t_ns", int),
         )
 
     def __eq__(self, other: object) -> bool:
-        return isinstance(other, Decision) and (self.robot_id, self.step, self.target, self.J, self.used, self.t_ns) == (
-            other.robot_id, other.step, other.target, other.J, other.used, other.t_ns
+        return isinstance(other, Decision) and (self.robot_id, self.step, self.target, self.J, self.used, self.lag, self.t_ns) == (
+            other.robot_id, other.step, other.target, other.J, other.used, other.lag, other.t_ns
         )  # fmt: skip
 
 
@@ -487,6 +494,7 @@ JSON_SCHEMAS: dict[str, dict[str, Any]] = {
             "target": {"type": "array", "items": {"type": "number"}, "minItems": 2, "maxItems": 2},
             "J": {"type": "number"},
             "used": {"type": "array", "items": {"type": "array", "prefixItems": [{"type": "string"}, {"type": "integer"}], "minItems": 2, "maxItems": 2}},
+            "lag": {"type": "integer"},
             "t_ns": {"type": "integer"},
         },
     ),

@@ -39,7 +39,7 @@ from swarm.domain.errors import LogError, SwarmError
 from swarm.domain.scenario import Scenario
 from transport import keys
 from transport.inbox import Inbox
-from transport.messages import Event, ProtocolError, RobotState, Targets, decode
+from transport.messages import Coverage, Decision, Event, ProtocolError, RobotState, Targets, decode
 from transport.security import SecureConfig
 from transport.zenoh_bus import ZenohBus, ZenohOptions
 
@@ -159,6 +159,8 @@ class Launcher:
     resume_timeout: float = 15.0  # seconds for the recording to show a dead coordinator gone
     view: str | None = None  # HOST:PORT: a viewer process serves the run to Foxglove there
     topology: str = "router"  # router: the hub routes, the children are its clients; mesh: peers linked to each other
+    distributed: bool = False  # the robots decide (robot_agent.peer); the coordinator only monitors J
+    lockstep: bool = False  # distributed: every robot waits for every state of the same step (deterministic)
     warn: Callable[[str], None] = field(default=lambda msg: print(f"swarm run: warning: {msg}", file=sys.stderr))
     children: list[Child] = field(default_factory=list)
     bus: ZenohBus | None = None
@@ -271,6 +273,7 @@ class Launcher:
         )
         # One subscription per key, each message decoded once (the launcher shares the cores).
         self.bus.subscribe(keys.targets(self.run_id), self._on_targets)
+        self.bus.subscribe(keys.coverage(self.run_id), self._on_coverage)
         self.bus.subscribe(keys.events(self.run_id), self.inbox.callback("event"))
         self.bus.subscribe(keys.robot_states(self.run_id), self._on_state)
         self.bus.subscribe(keys.events(self.run_id), self._on_event)
@@ -285,7 +288,7 @@ class Launcher:
         timeouts = ["--startup-timeout", str(self.startup_timeout)]
         self._spawn_coordinator()
         for r in self.scenario.robots:
-            self._spawn("robot", r.id, ["swarm", "robot", *common, "--id", r.id, "--wait-for", "coordinator,recorder", *timeouts], spawner=spawner)
+            self._spawn("robot", r.id, ["swarm", "robot", *common, "--id", r.id, *self._robot_role(), *timeouts], spawner=spawner)
         if spawner is not None:
             spawner.close()  # the team is started; a robot joining later is a new interpreter
         self._wait_event(lambda ev: ev.kind == "ready" and ev.source == "coordinator", f"the coordinator and {m} robots to be ready")
@@ -304,10 +307,19 @@ class Launcher:
         ev = self._wait_event(lambda ev: ev.kind == "ready" and ev.source == "viewer", f"the viewer to serve {self.view}", unheard=died)
         print(f"swarm run: live view at {ev.detail or self.view}: in Foxglove, Open connection -> Foxglove WebSocket (layout: docs/foxglove-layout.json); it ends with the run", file=sys.stderr, flush=True)
 
+    def _robot_role(self) -> list[str]:
+        """How a robot process takes part: following the coordinator, or deciding for itself."""
+        if not self.distributed:
+            return ["--wait-for", "coordinator,recorder"]
+        # The monitor is waited for at the start only, so its log of J begins at step 0.
+        return ["--distributed", "--wait-for", "coordinator,recorder", *(["--lockstep"] if self.lockstep else [])]
+
     def _spawn_coordinator(self, *, resume: bool = False) -> Child:
         n = sum(1 for c in self.children if c.role == "coordinator")
         argv = ["swarm", "coordinator", *self._common(), "--wait-for", "recorder", "--step-timeout", str(self.step_timeout)]
         argv += ["--startup-timeout", str(self.startup_timeout)]
+        if self.distributed:
+            argv += ["--monitor"]
         if resume:
             argv += ["--resume", str(self.mcap_path)]
         self._coordinator_events = len(self.events)
@@ -333,6 +345,14 @@ class Launcher:
         self.last_step = max(self.last_step, msg.step)
         self.inbox.put("targets", msg)
 
+    def _on_coverage(self, key: str, payload: bytes) -> None:
+        try:
+            msg = Coverage.from_msgpack(payload)
+        except ProtocolError:
+            return
+        self.last_step = max(self.last_step, msg.step)
+        self.inbox.put("coverage", msg)
+
     def _on_state(self, key: str, payload: bytes) -> None:
         rid = keys.parse_robot_state(key)
         if rid is not None:
@@ -357,6 +377,9 @@ class Launcher:
             if c.proc is None or c.proc.poll() in (None, 0) or c in self._reported:
                 continue
             self._reported.append(c)
+            if c.role == "coordinator" and self.distributed:
+                self.warn(f"the monitor (pid {c.pid}) {_cause(c.proc.returncode)}; the robots go on, and the summary's J comes from the recorded states")
+                continue
             if c.role == "coordinator":
                 self._coordinator_died(c, f"the coordinator (pid {c.pid}) {_cause(c.proc.returncode)}")
                 continue
@@ -422,9 +445,7 @@ class Launcher:
             raise LaunchError(f"robot {robot_id} cannot join: the run is over (the coordinator is done)")
         extra = ["--join"] if join else []
         n = sum(1 for c in self.children if c.role == "robot" and c.id == robot_id)
-        child = self._spawn(
-            "robot", robot_id, ["swarm", "robot", *self._common(), "--id", robot_id, "--wait-for", "coordinator,recorder", *extra], suffix=f".{n}" if n else ""
-        )
+        child = self._spawn("robot", robot_id, ["swarm", "robot", *self._common(), "--id", robot_id, *self._robot_role(), *extra], suffix=f".{n}" if n else "")
         if join:
             child.joins_after = len(self.events)
         return child
@@ -437,6 +458,8 @@ class Launcher:
         be on its way). A clean exit with no final step recorded 10 s later is an abort,
         not a wait of the whole run's budget (hours).
         """
+        if self.distributed:
+            return self._robots_finished()
         coordinators = [c for c in self.children if c.role == "coordinator"]
         c = coordinators[-1] if coordinators else None
         if c is None or c.proc is None or c.proc.poll() != 0:
@@ -461,6 +484,16 @@ class Launcher:
         self.events.append(ev)
         return ev
 
+    def _robots_finished(self) -> Event | None:
+        """A distributed run whose monitor is gone is over once every robot process has exited."""
+        monitor = [c for c in self.children if c.role == "coordinator"]
+        robots = [c for c in self.children if c.role == "robot"]
+        if not monitor or monitor[-1].alive() or any(c.alive() for c in robots):
+            return None
+        ev = Event(kind="done", source="coordinator", step=self.last_step, detail="every robot finished; the monitor was gone")
+        self.events.append(ev)
+        return ev
+
     def _run_over(self) -> bool:
         return any(ev.kind == "done" and ev.source == "coordinator" for ev in self.events)
 
@@ -476,7 +509,7 @@ class Launcher:
             if parsed and parsed[0] == "robot" and parsed[1]:
                 (self.alive_robots.add if up else self.alive_robots.discard)(parsed[1])
             return None
-        if kind == "targets":  # decoded by _on_targets already
+        if kind in ("targets", "coverage"):  # decoded by _on_targets, _on_coverage already
             self.J.append(value.J)
             if self.progress:
                 self.progress(value.step, self.scenario.optimizer.iterations, value.J, f"  robots alive {len(self.alive_robots)}/{len(self.scenario.robots)}")
@@ -552,6 +585,8 @@ class Launcher:
         if loop_s is not None:
             summary["loop_s"] = round(loop_s, 4)
         summary["run_id"] = self.run_id
+        if self.distributed:
+            summary["distributed"] = {"lockstep": self.lockstep}
         summary["resumed"] = list(self.resumed)  # each coordinator death survived, in order
         summary["processes"] = [{"role": c.role, "id": c.id, "pid": c.pid, "exit": c.proc.returncode if c.proc else None} for c in self.children]
         (self.out / "summary.json").write_text(json.dumps(summary))
@@ -682,13 +717,16 @@ def summary_from_recording(path: Path, scenario: Scenario) -> dict[str, Any]:
     dropped: dict[str, int] = {}
     faults: list[dict[str, Any]] = []
     malformed: Counter[str] = Counter()
+    distributed = False
     for m in rec:
         counts[m.kind] = counts.get(m.kind, 0) + 1
         msg = decode_recorded(m, malformed)  # what the coordinator dropped as misaddressed is dropped here too
         if isinstance(msg, RobotState):
             poses.setdefault(msg.step, {}).setdefault(msg.robot_id, msg.pose)
-        elif isinstance(msg, Targets):
+        elif isinstance(msg, Targets | Coverage):  # a distributed run's J is its monitor's
             J.setdefault(msg.step, msg.J)
+        elif isinstance(msg, Decision):
+            distributed = True
         elif isinstance(msg, Event) and msg.kind == "done" and msg.source == "coordinator":
             try:
                 dropped = json.loads(msg.detail).get("dropped", {})
@@ -696,6 +734,8 @@ def summary_from_recording(path: Path, scenario: Scenario) -> dict[str, Any]:
                 dropped = {}
         elif isinstance(msg, Event) and msg.kind in ("lost", "stale", "joined") and msg.source == "coordinator":
             faults.append({"event": msg.kind, "robot": msg.robot_id, "step": msg.step})
+    if distributed and set(poses) - set(J):
+        J.update(_coverage_from_states(path, scenario, set(poses) - set(J)))  # the monitor died: measure it here
     steps = sorted(J)
     positions = [[list(poses.get(k, {}).get(i, (float("nan"), float("nan")))) for i in ids] for k in steps]
     world = scenario.world()
@@ -710,3 +750,18 @@ def summary_from_recording(path: Path, scenario: Scenario) -> dict[str, Any]:
         "faults": faults,
         "recording_complete": rec.complete,
     }
+
+
+def _coverage_from_states(path: Path, scenario: Scenario, steps: set[int]) -> dict[int, float]:
+    """J of ``steps`` from the recorded states (team order), as the monitor of a distributed run measures it."""
+    from logs.reader import stream_recording
+    from logs.replay import decode_recorded
+    from swarm.domain.geometry import coverage
+
+    polygons: dict[int, dict[str, np.ndarray]] = {}
+    for m in stream_recording(path):
+        msg = decode_recorded(m, Counter())
+        if isinstance(msg, RobotState) and msg.step in steps:
+            polygons.setdefault(msg.step, {}).setdefault(msg.robot_id, msg.polygon)
+    area = scenario.mission().free_area
+    return {k: coverage([p[rid] for rid in scenario.ids if rid in p], area) for k, p in polygons.items()}

@@ -56,6 +56,8 @@ def run_main(
     quiet: bool = False,
     view: str | None = None,
     topology: str = "router",
+    distributed: bool = False,
+    lockstep: bool = False,
 ) -> dict[str, Any]:
     """``swarm run``: the multi-process swarm; writes ``out/run.mcap`` and ``out/summary.json``.
 
@@ -64,6 +66,8 @@ def run_main(
     directory) or else from a CA and certificates made for this run alone in
     ``out/certs`` (keys owner-only). ``insecure`` runs in the clear instead.
     ``view`` (HOST:PORT) also serves the run live to Foxglove from a viewer process.
+    ``distributed``: the robots decide their own moves, a monitor measures J
+    (``lockstep``: deterministic, as ``swarm sim --distributed``).
     """
     from swarm.app.launcher import Launcher
 
@@ -72,6 +76,10 @@ def run_main(
     if not 0.05 <= step_timeout <= 86400:  # also refuses nan
         raise SwarmError(f"--step-timeout {step_timeout}: must be between 0.05 and 86400 seconds")
     sc = load_scenario(scenario).replace(algorithm=algorithm, iterations=iterations, seed=seed)
+    if lockstep and not distributed:
+        raise SwarmError("--lockstep: only with --distributed (a centralized run is always in lockstep with its coordinator)")
+    if distributed:
+        sc = distributed_scenario(sc, algorithm)
     if secure is not None:
         from transport.security import SecureConfig, SecurityError
 
@@ -86,7 +94,8 @@ def run_main(
         if secure is not None and not (secure / "viewer.pem").is_file():
             raise SwarmError(f"--secure {secure}: no certificate for the viewer (viewer.pem); add it with 'swarm certs {secure} --robots {','.join(sc.ids)}'")
     out = claim_out_dir(out, sc, force=force)
-    label = f"run {sc.name} ({sc.optimizer.algorithm}, seed {sc.seed}, {len(sc.robots)} robots)"
+    how_run = f"distributed {sc.optimizer.algorithm}{', lockstep' if lockstep else ''}" if distributed else sc.optimizer.algorithm
+    label = f"run {sc.name} ({how_run}, seed {sc.seed}, {len(sc.robots)} robots)"
     if secure is None and not insecure:
         from swarm.app.certs import generate
 
@@ -99,14 +108,14 @@ def run_main(
     progress = Progress(label, enabled=not quiet)
     launcher = Launcher(
         scenario, sc, out, port=port, run_id=check_run_id(run_id) if run_id else "", step_timeout=step_timeout, zenoh_config=zenoh_config, secure=secure, progress=progress,
-        view=view, topology=topology,
+        view=view, topology=topology, distributed=distributed, lockstep=lockstep,
     )  # fmt: skip
     if not quiet:
         # What another process needs to join or record this run, before anything else.
         print(f"{label}: run id {launcher.run_id}  hub {launcher.hub}  output {out}", file=sys.stderr)
         print(f"{label}: {how}", file=sys.stderr)
         extra = ", a viewer" if view is not None else ""
-        print(f"{label}: starting recorder{extra}, coordinator and {len(sc.robots)} robot processes ...", file=sys.stderr)
+        print(f"{label}: starting recorder{extra}, {'monitor' if distributed else 'coordinator'} and {len(sc.robots)} robot processes ...", file=sys.stderr)
     summary = launcher.run()
     if not quiet:
         J = summary["J"]
@@ -359,6 +368,8 @@ def add_parsers(sub: Any) -> None:
         "--topology", choices=("router", "mesh"), default="router",
         help="router (default): the hub is a Zenoh router and every process its client; mesh: every process a Zenoh peer linked to every other",
     )  # fmt: skip
+    p.add_argument("--distributed", action="store_true", help="every robot decides its own moves from its neighbours' states; the coordinator only monitors J")
+    p.add_argument("--lockstep", action="store_true", help="with --distributed: every robot waits for every state of the same step (deterministic, = swarm sim --distributed)")
 
     p = sub.add_parser("robot", help="one robot agent process (simulated sensor and motion)")
     add_scenario_arguments(p)
@@ -421,6 +432,8 @@ def dispatch(args: argparse.Namespace) -> int:
             quiet=args.quiet,
             view=args.view,
             topology=args.topology,
+            distributed=args.distributed,
+            lockstep=args.lockstep,
         )
         return 0
     handlers = {"robot": robot_main, "coordinator": coordinator_main, "record": record_main, "router": router_main, "view": view_main}

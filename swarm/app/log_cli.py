@@ -85,9 +85,9 @@ def replay_main(
 
         result = verify(rec)
         if result.ok:
-            print(f"verified {result.verified} steps")
+            print(f"verified {result.verified} {result.unit}")
             return 0
-        print(f"{log}: verification failed after {result.verified} verified steps: {result.mismatch}")
+        print(f"{log}: verification failed after {result.verified} verified {result.unit.split()[0]}: {result.mismatch}")
         return 1
     if publish:
         from transport.presence import wait_for_departure, wait_for_roles
@@ -174,7 +174,8 @@ def _print_summary(s: dict[str, Any]) -> None:
         ratio = s["uncompressed_bytes"] / max(1, s["compressed_bytes"])
         rows.append(("compression", f"{', '.join(s['compression'])}: {s['chunks']} chunks, {_size(s['uncompressed_bytes'])} in {_size(s['compressed_bytes'])} ({ratio:.1f}x)"))
     rows.append(("messages", f"{s['messages']} on {len(s['channels'])} channels"))
-    rows.append(("scenario", f"{s.get('scenario')}   algorithm {s.get('algorithm', '?')}   seed {s.get('seed', '?')}"))
+    how = f"{s.get('algorithm', '?')}, distributed" if s.get("distributed") else s.get("algorithm", "?")
+    rows.append(("scenario", f"{s.get('scenario')}   algorithm {how}   seed {s.get('seed', '?')}"))
     if "team" in s:
         rows.append(("team", ", ".join(f"{r['id']} (r={r['range']:g} m)" for r in s["team"])))
     rows.append(("steps", str(s["steps"])))

@@ -15,25 +15,27 @@ import numpy as np
 
 from coordinator.core import CoordinatorCore
 from logs.reader import Recording
-from logs.replay import parse_run, scenario_of
+from logs.replay import RunLog, parse_run, scenario_of
+from robot_agent.distributed import DistributedPlanner
 from swarm.domain.errors import LogError
 from swarm.domain.geometry import coverage
 from transport.messages import RobotState
 
-__all__ = ["CheckResult", "check", "rebuild"]
+__all__ = ["CheckResult", "check", "check_distributed", "rebuild"]
 
 
 @dataclass
 class CheckResult:
     verified: int
     mismatch: str | None = None  # the first difference, in words
+    unit: str = "steps"  # what ``verified`` counts
 
     @property
     def ok(self) -> bool:
         return self.mismatch is None
 
 
-def _replay_into(rec: Recording) -> tuple[CoordinatorCore, CheckResult]:
+def _replay_into(rec: Recording, log: RunLog | None = None) -> tuple[CoordinatorCore, CheckResult]:
     """Feed a recording's steps to a fresh coordinator core; stop at the first difference.
 
     Returns the core (its optimizer now in the state it was in after the last
@@ -42,7 +44,7 @@ def _replay_into(rec: Recording) -> tuple[CoordinatorCore, CheckResult]:
     and the optimizer must propose exactly the recorded targets.
     """
     sc = scenario_of(rec)
-    log = parse_run(rec)
+    log = log or parse_run(rec)
     if not log.targets:
         raise LogError(f"{rec.path}: no targets recorded, nothing to verify")
     core = CoordinatorCore(sc.mission())
@@ -78,8 +80,68 @@ def _replay_into(rec: Recording) -> tuple[CoordinatorCore, CheckResult]:
 
 
 def check(rec: Recording) -> CheckResult:
-    """Re-derive every recorded decision from the recorded inputs; stop at the first difference."""
-    return _replay_into(rec)[1]
+    """Re-derive every recorded decision from the recorded inputs; stop at the first difference.
+
+    A distributed run (robots' decisions, no coordinator's targets) is checked
+    robot by robot; see :func:`check_distributed`.
+    """
+    log = parse_run(rec)
+    if log.decisions and not log.targets:
+        return check_distributed(rec, log)
+    return _replay_into(rec, log)[1]
+
+
+def check_distributed(rec: Recording, log: RunLog) -> CheckResult:
+    """Every robot's every decision of a distributed run, and the monitor's every J, from the recording.
+
+    Each robot's planner is rebuilt from the scenario and seed in the file, fresh
+    at its first decision and again when it joined anew ("joined" event); it is
+    fed the robot's recorded state of each step and exactly the neighbour states
+    the decision names, by robot and step, and must choose the recorded target
+    and measure the recorded J, bit for bit. The interleaving of the live run
+    does not matter: the recording says what was used.
+    """
+    sc = scenario_of(rec)
+    mission = sc.mission()
+    n = 0
+    rejoined = {rid: sorted(ev.step for ev in log.events if ev.kind == "joined" and ev.source == rid) for rid in log.decisions}
+    for rid in sorted(log.decisions):
+        if rid not in sc.ids:
+            return CheckResult(n, f"robot {rid}: decisions recorded, but it is not in the scenario's team", unit="decisions")
+        planner: DistributedPlanner | None = None
+        lives = list(rejoined[rid])
+        for k in sorted(log.decisions[rid]):
+            d = log.decisions[rid][k]
+            while lives and lives[0] <= k:
+                lives.pop(0)
+                planner = None  # it started again: a fresh controller, as the robot had
+            if planner is None or planner.lag != d.lag:
+                planner = DistributedPlanner(mission, rid, lag=d.lag)
+            own = log.states.get(k, {}).get(rid)
+            if own is None:
+                return CheckResult(n, f"robot {rid}, step {k}: its decision is recorded but not its state", unit="decisions")
+            neighbours = {}
+            for j, s in d.used:
+                st = log.states.get(s, {}).get(j)
+                if st is None:
+                    return CheckResult(n, f"robot {rid}, step {k}: it used robot {j}'s state of step {s}, which is not recorded", unit="decisions")
+                neighbours[j] = st
+            target, J = planner.plan(k, own, neighbours)
+            if J != d.J:
+                return CheckResult(n, f"robot {rid}, step {k}: recorded J {d.J!r} but its state and neighbours give {J!r}", unit="decisions")
+            if not np.array_equal(target, np.array(d.target)):
+                return CheckResult(n, f"robot {rid}, step {k}: recorded target {list(d.target)} but its planner proposes {target.tolist()}", unit="decisions")
+            n += 1
+    for k in sorted(log.coverage):
+        c = log.coverage[k]
+        states = log.states.get(k, {})
+        missing = [rid for rid in c.robot_ids if rid not in states]
+        if missing:
+            return CheckResult(n, f"step {k}: the monitor's J uses robot {missing[0]}, whose state is not recorded", unit="decisions")
+        J = coverage([states[rid].polygon for rid in c.robot_ids], mission.free_area)
+        if J != c.J:
+            return CheckResult(n, f"step {k}: the monitor's recorded J {c.J!r} is not the coverage of the recorded polygons ({J!r})", unit="decisions")
+    return CheckResult(n, unit=f"decisions of {len(log.decisions)} robots and the J of {len(log.coverage)} steps")
 
 
 def rebuild(rec: Recording) -> tuple[CoordinatorCore, int, dict[str, RobotState], bytes]:
