@@ -6,9 +6,10 @@ union of that step's polygons (:class:`Coverage`, in team order) on
 robots go on, and the J it did not publish can be computed from the recorded
 states afterwards (the summary does).
 
-A step is complete once every live robot has reported it, or once a robot
-has reported a step two later (a robot that missed it was aged out by its
-neighbours too), or after ``quiet`` seconds with nothing new. The run is over
+A step is complete once every live robot that has not finished has reported
+it, or once a robot has reported a step two later (one that missed it was
+aged out by its neighbours too). A stalled machine stalls it, never makes it
+publish a step short of a robot: in lockstep its J is ``swarm sim``'s. The run is over
 when every robot of the team said "done" or is gone; the monitor then says
 "done" as the coordinator of a centralized run does, so the recorder and
 the launcher know it.
@@ -43,7 +44,6 @@ class MonitorNode:
         run: str,
         wait_for: Sequence[str] = (),
         startup_timeout: float = 60.0,
-        quiet: float = 2.0,
         clock: Clock | None = None,
         say: Callable[[str], None] | None = None,
         say_every: float = 5.0,
@@ -53,7 +53,6 @@ class MonitorNode:
         self.run_id = run
         self.wait_for = tuple(wait_for)
         self.startup_timeout = startup_timeout
-        self.quiet = quiet
         self.clock = clock or SystemClock()
         self.say = say
         self.say_every = say_every
@@ -88,23 +87,19 @@ class MonitorNode:
             while not self._seen and time.monotonic() < deadline:
                 if (item := self.inbox.get(0.2)) is not None:
                     self._take(item)
-            last_news = time.monotonic()
-            next_say = last_news + self.say_every
+            next_say = time.monotonic() + self.say_every
             while self.next_step < self.iterations:
                 item = self.inbox.get(0.2)
                 if item is not None:
                     self._take(item)
-                    last_news = time.monotonic()
-                stalled = time.monotonic() - last_news > self.quiet
                 while self.next_step < self.iterations:
-                    if self._complete(self.next_step, stalled=stalled):
+                    if self._complete(self.next_step):
                         self._publish(self.next_step)
-                    elif self._unheard(self.next_step, stalled=stalled):
+                    elif self._unheard(self.next_step):
                         self.drops["step_unheard"] += 1  # no state of it reached us (we started late, a cut): skip it
                         self.next_step += 1
                     else:
                         break
-                    stalled = False
                 if self._seen and self._seen <= self._done | (self._seen - self._alive) and not self._pending:
                     break  # everyone is done or gone
                 if self.say and time.monotonic() >= next_say:
@@ -120,20 +115,20 @@ class MonitorNode:
                 s.close()
             token.close()
 
-    def _complete(self, k: int, *, stalled: bool) -> bool:
+    def _complete(self, k: int) -> bool:
         have = self._pending.get(k, {})
         if not have:
             return False
-        if stalled or max(self._newest.values(), default=-1) >= k + 2:
+        if max(self._newest.values(), default=-1) >= k + 2:
             return True
         waiting = [rid for rid in self._alive if rid not in have and rid not in self._done and self._newest.get(rid, k) <= k]
         return not waiting
 
-    def _unheard(self, k: int, *, stalled: bool) -> bool:
-        """Step k has no state and never will: later steps are there and complete or beyond waiting for."""
+    def _unheard(self, k: int) -> bool:
+        """Step k has no state and never will: a robot has reported a step two later."""
         if self._pending.get(k) or not self._pending:
             return False
-        return stalled or max(self._newest.values(), default=-1) >= k + 2
+        return max(self._newest.values(), default=-1) >= k + 2
 
     def _publish(self, k: int) -> None:
         have = self._pending.pop(k)

@@ -215,7 +215,7 @@ class PeerAgent:
             if self.lockstep:
                 if k in steps:
                     chosen[rid] = steps[k]
-            elif now - self._heard_at[rid] <= self.max_age or rid in self._alive and max(steps) >= k - 1:
+            elif rid in self._alive and (now - self._heard_at[rid] <= self.max_age or max(steps) >= k - 1):  # gone: not watching any more
                 newest = max(s for s in steps if s <= k + 1) if any(s <= k + 1 for s in steps) else None
                 if newest is not None:
                     chosen[rid] = steps[newest]

@@ -307,12 +307,13 @@ class Launcher:
         ev = self._wait_event(lambda ev: ev.kind == "ready" and ev.source == "viewer", f"the viewer to serve {self.view}", unheard=died)
         print(f"swarm run: live view at {ev.detail or self.view}: in Foxglove, Open connection -> Foxglove WebSocket (layout: docs/foxglove-layout.json); it ends with the run", file=sys.stderr, flush=True)
 
-    def _robot_role(self) -> list[str]:
+    def _robot_role(self, *, join: bool = False) -> list[str]:
         """How a robot process takes part: following the coordinator, or deciding for itself."""
         if not self.distributed:
             return ["--wait-for", "coordinator,recorder"]
-        # The monitor is waited for at the start only, so its log of J begins at step 0.
-        return ["--distributed", "--wait-for", "coordinator,recorder", *(["--lockstep"] if self.lockstep else [])]
+        # The monitor is waited for at the start only, so its log of J begins at step 0;
+        # a robot joining later needs no one but the recorder (the monitor may be gone).
+        return ["--distributed", "--wait-for", "recorder" if join else "coordinator,recorder", *(["--lockstep"] if self.lockstep else [])]
 
     def _spawn_coordinator(self, *, resume: bool = False) -> Child:
         n = sum(1 for c in self.children if c.role == "coordinator")
@@ -445,7 +446,7 @@ class Launcher:
             raise LaunchError(f"robot {robot_id} cannot join: the run is over (the coordinator is done)")
         extra = ["--join"] if join else []
         n = sum(1 for c in self.children if c.role == "robot" and c.id == robot_id)
-        child = self._spawn("robot", robot_id, ["swarm", "robot", *self._common(), "--id", robot_id, *self._robot_role(), *extra], suffix=f".{n}" if n else "")
+        child = self._spawn("robot", robot_id, ["swarm", "robot", *self._common(), "--id", robot_id, *self._robot_role(join=join), *extra], suffix=f".{n}" if n else "")
         if join:
             child.joins_after = len(self.events)
         return child
@@ -483,6 +484,11 @@ class Launcher:
         ev = Event(kind="done", source="coordinator", step=progress.next_step - 1, detail="read from the recording")
         self.events.append(ev)
         return ev
+
+    def _dead_roles(self) -> set[str]:
+        """In a distributed run with its monitor gone: the recorder, whose end the monitor would have said."""
+        monitor = [c for c in self.children if c.role == "coordinator"]
+        return {"recorder"} if monitor and not monitor[-1].alive() and monitor[-1].proc is not None and monitor[-1].proc.returncode != 0 else set()
 
     def _robots_finished(self) -> Event | None:
         """A distributed run whose monitor is gone is over once every robot process has exited."""
@@ -571,6 +577,8 @@ class Launcher:
             assert c.proc is not None
             if not self._joined(c):
                 continue  # started to join, but the run ended first: stop() reaps it at once
+            if c.role == "recorder" and self.distributed and c.role in self._dead_roles():
+                continue  # it waits for the dead monitor's "done": stop() seals the file at once
             try:
                 c.proc.wait(timeout=max(0.1, deadline - time.monotonic()))
             except subprocess.TimeoutExpired:

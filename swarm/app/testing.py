@@ -27,6 +27,7 @@ from typing import Any
 import pytest
 
 from logs.reader import Recording, read_recording
+from swarm.app.common import distributed_scenario
 from swarm.app.launcher import Launcher
 from swarm.domain.scenario import load_scenario
 from transport.messages import Event, RobotState
@@ -152,15 +153,20 @@ def launch_swarm(
     *,
     step_timeout: float = 30.0,
     port: int = 0,
+    distributed: bool = False,
+    lockstep: bool = False,
     _started: list[Launcher] | None = None,
     **overrides: Any,
 ) -> Iterator[SwarmHandle]:
     """Start a swarm for ``scenario`` (name or path) writing into ``out``; reap it on exit.
 
     ``overrides``: algorithm, iterations, seed (as on the command line).
+    ``distributed``/``lockstep``: as ``swarm run --distributed [--lockstep]``.
     """
     sc = load_scenario(scenario).replace(**overrides)
-    launcher = Launcher(scenario, sc, Path(out), port=port, step_timeout=step_timeout)
+    if distributed:
+        sc = distributed_scenario(sc, overrides.get("algorithm"))
+    launcher = Launcher(scenario, sc, Path(out), port=port, step_timeout=step_timeout, distributed=distributed, lockstep=lockstep)
     if _started is not None:
         _started.append(launcher)
     try:
