@@ -17,6 +17,8 @@ from transport.messages import (
     MAX_POLYGON_VERTICES,
     MESSAGE_TYPES,
     SCHEMA_VERSION,
+    Coverage,
+    Decision,
     Event,
     RobotState,
     Targets,
@@ -41,13 +43,20 @@ TARGETS = Targets(
     t_ns=17,
 )
 
-SAMPLES: list[RobotState | Targets | Event] = [
+DECISION = Decision(robot_id="r2", step=41, target=(1.0 / 3.0, -math.e), J=1e-310, used=(("r1", 41), ("r3", 40)), lag=1, t_ns=5)
+COVERAGE = Coverage(step=41, robot_ids=("r1", "r2", "r3"), J=0.1 + 0.2, final=False, t_ns=6)
+
+SAMPLES: list[Any] = [
     STATE,
     RobotState(robot_id="r2", step=0, pose=(12.5, -3.0), polygon=np.empty((0, 2)), t_ns=0),  # sees nothing
     TARGETS,
     Targets(step=299, robot_ids=("a",), targets=np.array([[0.5, 0.25]]), J=1, final=True, t_ns=0),
     *[Event(kind=k, source="coordinator", robot_id="r2", step=3, detail=f"{k}: ünïcødé ✓", t_ns=99) for k in EVENT_KINDS],
     Event(kind="ready", source="r1"),
+    DECISION,
+    Decision(robot_id="r1", step=0, target=(0.0, -0.0), J=0, lag=0),  # heard nobody
+    COVERAGE,
+    Coverage(step=299, robot_ids=(), J=0.0, final=True),
 ]
 
 
@@ -61,7 +70,7 @@ def test_samples_cover_every_message_type() -> None:
 
 
 @pytest.mark.parametrize("msg", SAMPLES, ids=[_id(m) for m in SAMPLES])
-def test_round_trip(msg: RobotState | Targets | Event) -> None:
+def test_round_trip(msg: Any) -> None:
     data = msg.to_msgpack()
     back = type(msg).from_msgpack(data)
     assert type(back) is type(msg)
@@ -85,7 +94,7 @@ def test_equality_sees_array_contents() -> None:
 _DROP = object()
 
 
-def _edit(msg: RobotState | Targets | Event, **changes: Any) -> bytes:
+def _edit(msg: Any, **changes: Any) -> bytes:
     """``msg`` on the wire with fields replaced (or removed, with ``_DROP``)."""
     obj = msgpack.unpackb(msg.to_msgpack(), raw=False)
     for key, value in changes.items():
@@ -121,6 +130,15 @@ REJECT: list[tuple[str, Decoder, bytes, str]] = [
     ("minus_inf_target", Targets.from_msgpack, _edit(TARGETS, targets=[0.0, 0.0, -INF, 0.0, 1.0, 1.0]), "non_finite"),
     ("nan_J", Targets.from_msgpack, _edit(TARGETS, J=NAN), "non_finite"),
     ("negative_J", Targets.from_msgpack, _edit(TARGETS, J=-0.5), "out_of_range"),
+    ("nan_decision_J", Decision.from_msgpack, _edit(DECISION, J=NAN), "non_finite"),
+    ("negative_coverage_J", decode, _edit(COVERAGE, J=-1e-9), "out_of_range"),
+    ("nan_decision_target", decode, _edit(DECISION, target=[NAN, 0.0]), "non_finite"),
+    ("decision_target_of_three", Decision.from_msgpack, _edit(DECISION, target=[1.0, 2.0, 3.0]), "too_large"),
+    ("used_not_pairs", Decision.from_msgpack, _edit(DECISION, used=[["r1", 4, 5]]), "bad_shape"),
+    ("used_twice", Decision.from_msgpack, _edit(DECISION, used=[["r1", 4], ["r1", 5]]), "bad_id"),
+    ("used_negative_step", Decision.from_msgpack, _edit(DECISION, used=[["r1", -1]]), "bad_step"),
+    ("lag_huge", Decision.from_msgpack, _edit(DECISION, lag=1000), "out_of_range"),
+    ("coverage_twice_a_robot", Coverage.from_msgpack, _edit(COVERAGE, robot_ids=["r1", "r1"]), "bad_id"),
     # Finite but absurd coordinates.
     ("huge_pose", RobotState.from_msgpack, _edit(STATE, pose=[1e7, 0.0]), "out_of_range"),
     ("huge_polygon_vertex", decode, _edit(STATE, polygon=[0.0, 0.0, 1.0, 0.0, 0.0, -1e300]), "out_of_range"),
