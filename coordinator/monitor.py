@@ -7,12 +7,13 @@ robots go on, and the J it did not publish can be computed from the recorded
 states afterwards (the summary does).
 
 A step is complete once every live robot that has not finished has reported
-it, or once a robot has reported a step two later (one that missed it was
-aged out by its neighbours too). A stalled machine stalls it, never makes it
+it (a robot that said "done" may still have states on the way), or once a
+robot has reported a step five later (one that missed it was aged out by its
+neighbours too). A stalled machine stalls it, never makes it
 publish a step short of a robot: in lockstep its J is ``swarm sim``'s. The run is over
-when every robot of the team said "done" or is gone; the monitor then says
-"done" as the coordinator of a centralized run does, so the recorder and
-the launcher know it.
+at its last step, or once every robot is gone; the monitor then says "done"
+as the coordinator of a centralized run does, so the recorder and the
+launcher know it.
 """
 
 from __future__ import annotations
@@ -33,6 +34,10 @@ from transport.messages import Coverage, Event, RobotState
 from transport.presence import wait_for_departure, wait_for_roles
 
 __all__ = ["MonitorNode"]
+
+# Neighbours stay within a step of each other, so a robot this many steps ahead of step k
+# means k is over: whoever has not reported it by then was aged out (frozen, cut off).
+_AHEAD = 5
 
 
 class MonitorNode:
@@ -64,7 +69,6 @@ class MonitorNode:
         self._pending: dict[int, dict[str, RobotState]] = {}
         self._newest: dict[str, int] = {}
         self._alive: set[str] = set()
-        self._done: set[str] = set()
         self._seen: set[str] = set()  # robots ever alive
         self.next_step = 0
 
@@ -76,7 +80,6 @@ class MonitorNode:
         """Follow the run to its end; returns the J published, one per step."""
         subs = [
             self.bus.subscribe(keys.robot_states(self.run_id), self.inbox.callback("state")),
-            self.bus.subscribe(keys.events(self.run_id), self.inbox.callback("event")),
             self.bus.watch_tokens(keys.alive(self.run_id, "robot") + "/*", self.inbox.callback("alive")),
         ]
         token = self.bus.declare_token(keys.alive(self.run_id, "coordinator"))
@@ -100,8 +103,10 @@ class MonitorNode:
                         self.next_step += 1
                     else:
                         break
-                if self._seen and self._seen <= self._done | (self._seen - self._alive) and not self._pending:
-                    break  # everyone is done or gone
+                if self._seen and not self._alive:  # every robot is gone: what is in hand is all there is
+                    for k in sorted(self._pending):
+                        self._publish(k)
+                    break
                 if self.say and time.monotonic() >= next_say:
                     J = f"  J={self.J[-1]:.4f}" if self.J else ""
                     self.say(f"monitor: step {self.next_step}/{self.iterations}{J}  robots alive {len(self._alive)}/{len(self.ids)}")
@@ -116,19 +121,24 @@ class MonitorNode:
             token.close()
 
     def _complete(self, k: int) -> bool:
+        """Every robot still up has reported step k, or one is so far ahead that k is over.
+
+        A robot's "done" may overtake its last states (another key), so done is
+        not a reason to stop waiting for it; only its token gone is.
+        """
         have = self._pending.get(k, {})
         if not have:
             return False
-        if max(self._newest.values(), default=-1) >= k + 2:
+        if max(self._newest.values(), default=-1) >= k + _AHEAD:
             return True
-        waiting = [rid for rid in self._alive if rid not in have and rid not in self._done and self._newest.get(rid, k) <= k]
+        waiting = [rid for rid in self._alive if rid not in have and self._newest.get(rid, k) <= k]
         return not waiting
 
     def _unheard(self, k: int) -> bool:
         """Step k has no state and never will: a robot has reported a step two later."""
         if self._pending.get(k) or not self._pending:
             return False
-        return max(self._newest.values(), default=-1) >= k + 2
+        return max(self._newest.values(), default=-1) >= k + _AHEAD
 
     def _publish(self, k: int) -> None:
         have = self._pending.pop(k)
@@ -137,6 +147,8 @@ class MonitorNode:
         self.J.append(J)
         msg = Coverage(step=k, robot_ids=team, J=J, final=k + 1 >= self.iterations, t_ns=self.clock.now_ns())
         self.bus.publish(keys.coverage(self.run_id), msg.to_msgpack())
+        if self.say and not self.next_step:
+            self.say(f"monitor: the team is stepping (step {k}: J={J:.4f}, {len(team)} robots)")
         self.next_step = k + 1
 
     def _take(self, item: tuple[str, Any]) -> None:
@@ -149,14 +161,6 @@ class MonitorNode:
                 self._seen.add(parsed[1])
             return
         key, payload = value
-        if kind == "event":
-            try:
-                ev = Event.from_msgpack(payload)
-            except ProtocolError:
-                return
-            if ev.kind == "done" and ev.source in self.ids and keys.parse_event(key) == ev.source:
-                self._done.add(ev.source)
-            return
         rid = keys.parse_robot_state(key)
         try:
             st = RobotState.from_msgpack(payload)

@@ -127,25 +127,24 @@ def union_area(polygons: Sequence[np.ndarray | Polygon]) -> float:
 def own_share(own: np.ndarray, others: Sequence[np.ndarray]) -> float:
     """Area of ``own`` that none of ``others`` covers, square metres (vertex arrays, metres).
 
-    Only the polygons whose bounding boxes meet ``own``'s take part: the others
-    cannot change it. This is what one robot adds to the team's union.
+    Only the polygons whose bounding boxes meet ``own``'s take part (the others
+    cannot change it), each clipped to that box first: the union is then of
+    small pieces. This is what one robot adds to the team's union.
     """
     mine = as_polygon(own)
     if mine.is_empty:
         return 0.0
     mine = mine if mine.is_valid else shapely.make_valid(mine)
     x0, y0, x1, y1 = mine.bounds
-    near = []
-    for o in others:
-        if len(o) < 3:
-            continue
-        lo, hi = o.min(axis=0), o.max(axis=0)
-        if lo[0] <= x1 and hi[0] >= x0 and lo[1] <= y1 and hi[1] >= y0:
-            g = as_polygon(o)
-            near.append(g if g.is_valid else shapely.make_valid(g))
+    near = [o for o in others if len(o) >= 3 and o[:, 0].min() <= x1 and o[:, 0].max() >= x0 and o[:, 1].min() <= y1 and o[:, 1].max() >= y0]
     if not near:
         return float(mine.area)
-    return float(mine.difference(shapely.union_all(near)).area)
+    geoms = shapely.polygons(near) if len({len(o) for o in near}) == 1 else np.array([Polygon(o) for o in near], dtype=object)
+    bad = ~shapely.is_valid(geoms)
+    if bad.any():
+        geoms[bad] = shapely.make_valid(geoms[bad])
+    pieces = shapely.clip_by_rect(geoms, x0, y0, x1, y1)
+    return float(mine.difference(shapely.union_all(pieces)).area)
 
 
 def coverage(polygons: Sequence[np.ndarray | Polygon], free_area: float) -> float:
