@@ -1,4 +1,4 @@
-"""``python -m bench runtime``, ``quality [--quick] [--environments ...]``, ``pieces`` or ``memory``: measure, then write <name>.json and .md.
+"""``python -m bench runtime``, ``quality [--quick] [--environments ...]``, ``pieces``, ``memory`` or ``distributed [--quick]``: measure, then write <name>.json and .md.
 
 Results go to bench/results/local (not tracked) unless ``--out`` says otherwise;
 ``--out bench/results`` refreshes the committed ones.
@@ -53,8 +53,15 @@ def _main(argv: list[str] | None) -> int:
     m.add_argument("--flood", type=int, default=600, help="far-future states in the flood (default 600, about 215 MB)")
     m.add_argument("--flood-iterations", type=int, default=1500, help="steps of the flooded run (default 1500)")
     m.add_argument("--out", default=LOCAL, help=f"output directory (default {LOCAL}; --out bench/results refreshes the committed results)")
+    from bench.distributed import make_parser as distributed_parser
+
+    distributed_parser(sub.add_parser)
     args = parser.parse_args(argv)
     command = " ".join(["python -m bench", *(sys.argv[1:] if argv is None else argv)])  # as written into the results
+    if args.which == "distributed":
+        from bench.distributed import main as distributed
+
+        return distributed(args, local=LOCAL, command=command)
     if args.which == "pieces":
         from bench.pieces import main as pieces
 
