@@ -40,6 +40,7 @@ __all__ = ["PeerAgent", "MAX_AGE"]
 
 MAX_AGE = 1.0  # seconds a live neighbour may stay silent before it is no longer waited for
 _KEEP = 4  # states kept per neighbour (lockstep needs this step's; others may be a step ahead)
+_PACE_WINDOW = 50  # steps whose median period a robot alone keeps to
 
 
 class PeerAgent:
@@ -86,6 +87,7 @@ class PeerAgent:
         self._heard_at: dict[str, float] = {}  # monotonic time of each neighbour's newest state
         self._alive: set[str] = set()
         self._aged: set[str] = set()  # silent past max_age: not waited for until heard again
+        self._periods: list[float] = []  # recent step periods with neighbours heard, seconds (the team's pace)
 
     def _event(self, kind: str, step: int = -1, detail: str = "") -> None:
         ev = Event(kind=kind, source=self.id, robot_id=self.id, step=step, detail=detail, t_ns=self.clock.now_ns())
@@ -103,6 +105,7 @@ class PeerAgent:
             k = self._start()
             self._event("joined" if self.join else "ready", step=k, detail=f"distributed, {'lockstep' if self.lockstep else 'bounded lag 1'}, from step {k}")
             while k < self.iterations:
+                k = self._catch_up(k)
                 own = self.core.sense(k)
                 self.bus.publish(keys.robot_state(self.run_id, self.id), own.to_msgpack())
                 if k + 1 >= self.iterations:
@@ -112,6 +115,7 @@ class PeerAgent:
                 decision = Decision(self.id, k, (float(target[0]), float(target[1])), J, used_of(neighbours), self.planner.lag, self.clock.now_ns())
                 self.bus.publish(keys.decision(self.run_id, self.id), decision.to_msgpack())
                 self.core.act(Targets(step=k, robot_ids=(self.id,), targets=np.asarray(target, dtype=float)[None], J=J))
+                self._pace(alone=not neighbours)
                 self.steps_done += 1
                 self.step_ends.append(time.monotonic())
                 k += 1
@@ -138,6 +142,39 @@ class PeerAgent:
         if self.join:
             return 0  # nobody to join: start the run
         return 0  # the robots not up by now are heard when they come
+
+    def _pace(self, *, alone: bool) -> None:
+        """Alone, keep the pace the team had; with neighbours, their states set it.
+
+        A robot that hears no one (cut off, or the others gone) would otherwise
+        step as fast as the CPU goes and leave the team's step count behind; its
+        neighbours, once they hear it again, would have to skip ahead to it.
+        """
+        now = time.monotonic()
+        last = self.step_ends[-1] if self.step_ends else None
+        if last is None:
+            return
+        if not alone:
+            self._periods.append(now - last)
+            del self._periods[:-_PACE_WINDOW]
+        elif self._periods:
+            time.sleep(max(0.0, sorted(self._periods)[len(self._periods) // 2] - (now - last)))
+
+    def _catch_up(self, k: int) -> int:
+        """The step to take next: k, or the live neighbours' newest if they are further ahead than the lag allows.
+
+        Only a robot that was frozen or cut off for a while finds itself behind
+        (its neighbours aged it out and went on); it rejoins the team's pace at
+        once instead of making them wait while it replays the steps it missed.
+        """
+        while (item := self.inbox.get(0.0)) is not None:
+            self._take(item)
+        ahead = max((max(self._heard[rid]) for rid in self._alive if self._heard.get(rid)), default=k)
+        if self.lockstep or ahead <= k + 1:
+            return k
+        self._event("stale", step=ahead, detail=f"fell behind: from step {k} to the team's step {ahead}")
+        self.drops["steps_skipped"] += ahead - k
+        return min(ahead, self.iterations - 1)
 
     def _take(self, item: tuple[str, Any]) -> None:
         kind, value = item
@@ -216,7 +253,5 @@ class PeerAgent:
                 if k in steps:
                     chosen[rid] = steps[k]
             elif rid in self._alive and (now - self._heard_at[rid] <= self.max_age or max(steps) >= k - 1):  # gone: not watching any more
-                newest = max(s for s in steps if s <= k + 1) if any(s <= k + 1 for s in steps) else None
-                if newest is not None:
-                    chosen[rid] = steps[newest]
+                chosen[rid] = steps[max(steps)]
         return {rid: st for rid, st in chosen.items() if math.hypot(st.pose[0] - own.pose[0], st.pose[1] - own.pose[1]) <= self.comm_radius}

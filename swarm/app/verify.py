@@ -105,13 +105,20 @@ def check_distributed(rec: Recording, log: RunLog) -> CheckResult:
     mission = sc.mission()
     n = 0
     rejoined = {rid: sorted(ev.step for ev in log.events if ev.kind == "joined" and ev.source == rid) for rid in log.decisions}
+    skipped = {(ev.source, ev.step) for ev in log.events if ev.kind == "stale"}  # a robot that fell behind and skipped to this step
     for rid in sorted(log.decisions):
         if rid not in sc.ids:
             return CheckResult(n, f"robot {rid}: decisions recorded, but it is not in the scenario's team", unit="decisions")
         planner: DistributedPlanner | None = None
         lives = list(rejoined[rid])
+        previous = None
         for k in sorted(log.decisions[rid]):
             d = log.decisions[rid][k]
+            if previous is not None and k > previous + 1 and (rid, k) not in skipped and not (lives and lives[0] <= k):
+                return CheckResult(
+                    n, f"robot {rid}: its decisions of steps {previous + 1}-{k - 1} are not recorded (cut off or frozen while it decided them), so from step {k} on they cannot be re-derived", unit="decisions"
+                )  # fmt: skip
+            previous = k
             while lives and lives[0] <= k:
                 lives.pop(0)
                 planner = None  # it started again: a fresh controller, as the robot had

@@ -134,3 +134,34 @@ def test_the_run_goes_on_when_the_monitor_dies_and_a_rejoining_robot_is_heard(cl
     assert heard, "r1 never used the rejoined r4's states"
     check = cli.run("replay", str(swarm.mcap_path), "--check", timeout=300)
     assert check.returncode == 0, check.stdout + check.stderr
+
+
+def test_a_frozen_robot_is_aged_out_and_on_waking_takes_up_the_teams_pace(cli, swarm_run, tmp_path):
+    import time
+
+    toml = tmp_path / "eight.toml"
+    toml.write_text(EIGHT)
+    with swarm_run(str(toml), iterations=600, distributed=True) as swarm:
+        swarm.wait_for_step(100)
+        swarm.signal_robot("r5", signal.SIGSTOP)
+        t_stop = time.time_ns()
+        time.sleep(3.0)
+        swarm.signal_robot("r5", signal.SIGCONT)
+        t_cont = time.time_ns()
+        summary = swarm.wait()
+    assert len(summary["J"]) == 600
+    times = _decision_times(swarm.mcap_path)
+    for rid in ("r1", "r2", "r8"):
+        # Once r5 was aged out (max age 1 s), the others went on at their pace.
+        during = [t for t in times[rid].values() if t_stop + 1.5e9 < t < t_cont]
+        assert len(during) > 20, (rid, len(during))
+    log = parse_run(swarm.recording())
+    stale = [e for e in log.events if e.kind == "stale" and e.source == "r5"]
+    assert len(stale) == 1, stale  # it woke up behind, and skipped to the team's step
+    woke = min(k for k in log.decisions["r5"] if k >= stale[0].step)
+    assert any(len(log.decisions["r5"][k].used) == 7 for k in range(woke, woke + 20) if k in log.decisions["r5"])  # it hears everyone again
+    check = cli.run("replay", str(swarm.mcap_path), "--check", timeout=300)
+    # Waking, r5 may decide a few steps before its link is back: those are lost, and the
+    # check says so by name rather than passing or failing on something else.
+    lost = "robot r5: its decisions of steps "
+    assert check.returncode == 0 or (lost in check.stdout and "cannot be re-derived" in check.stdout), check.stdout + check.stderr
