@@ -19,7 +19,7 @@ from swarm.app.verify import check_distributed
 from swarm.domain.clock import FakeClock
 from swarm.domain.geometry import own_share
 from swarm.domain.scenario import load_scenario
-from transport.bus import MemoryBus
+from transport.bus import MemoryBus, key_matches
 from transport.messages import Coverage, Decision, RobotState, decode
 
 SQUARE = np.array([[0.0, 0.0], [4.0, 0.0], [4.0, 4.0], [0.0, 4.0]])
@@ -140,3 +140,136 @@ def test_simulate_distributed_is_reproducible_and_covers_more_than_it_started_wi
     a, b = simulate_distributed(sc), simulate_distributed(sc)
     assert a.J == b.J and a.positions == b.positions
     assert a.J[-1] > a.J[0] + 0.2
+
+
+class _SplitHub:
+    """An in-memory bus that can be split in two sides and healed: a network partition, in one process.
+
+    While split, nothing crosses between the sides and each side sees the
+    other's liveliness tokens withdrawn, as Zenoh reports a lost link; a
+    ``side=None`` endpoint (a spy) sees everything always.
+    """
+
+    def __init__(self) -> None:
+        self.lock = threading.RLock()
+        self.subs: list[tuple[str | None, str, Any]] = []
+        self.tokens: dict[object, tuple[str | None, str]] = {}
+        self.watch: list[tuple[str | None, str, Any]] = []
+        self.split = False
+
+    def sees(self, a: str | None, b: str | None) -> bool:
+        return not self.split or a is None or b is None or a == b
+
+    def endpoint(self, side: str | None) -> _SplitBus:
+        return _SplitBus(self, side)
+
+    def cut(self, split: bool) -> None:
+        with self.lock:
+            self.split = split
+            watchers, tokens = list(self.watch), list(self.tokens.values())
+        for wside, expr, cb in watchers:
+            for tside, key in tokens:
+                if wside is not None and tside is not None and wside != tside and key_matches(expr, key):
+                    cb(key, not split)
+
+
+class _SplitBus:
+    def __init__(self, hub: _SplitHub, side: str | None) -> None:
+        self.hub, self.side = hub, side
+
+    def publish(self, key: str, payload: bytes) -> None:
+        with self.hub.lock:
+            subs = [(cb, s) for s, expr, cb in self.hub.subs if key_matches(expr, key)]
+        for cb, s in subs:
+            if self.hub.sees(self.side, s):
+                cb(key, bytes(payload))
+
+    def subscribe(self, key_expr: str, callback: Any) -> Any:
+        entry = (self.side, key_expr, callback)
+        with self.hub.lock:
+            self.hub.subs.append(entry)
+        return SimpleNamespace(close=lambda: self.hub.subs.remove(entry))
+
+    def declare_token(self, key: str) -> Any:
+        token = object()
+        with self.hub.lock:
+            self.hub.tokens[token] = (self.side, key)
+            watchers = list(self.hub.watch)
+        for s, expr, cb in watchers:
+            if key_matches(expr, key) and self.hub.sees(self.side, s):
+                cb(key, True)
+
+        def drop() -> None:
+            with self.hub.lock:
+                gone = self.hub.tokens.pop(token, None)
+                watchers = list(self.hub.watch)
+            for s, expr, cb in watchers:
+                if gone is not None and key_matches(expr, key) and self.hub.sees(self.side, s):
+                    cb(key, False)
+
+        return SimpleNamespace(close=drop)
+
+    def watch_tokens(self, key_expr: str, callback: Any) -> Any:
+        entry = (self.side, key_expr, callback)
+        with self.hub.lock:
+            self.hub.watch.append(entry)
+            existing = [(s, k) for s, k in self.hub.tokens.values()]
+        for s, key in existing:
+            if key_matches(key_expr, key) and self.hub.sees(self.side, s):
+                callback(key, True)
+        return SimpleNamespace(close=lambda: self.hub.watch.remove(entry))
+
+    def close(self) -> None:
+        pass
+
+
+def test_a_partitioned_team_keeps_covering_on_both_sides_and_hears_itself_again_once_healed() -> None:
+    import time
+
+    sc = load_scenario("convex").replace(algorithm="cao", iterations=100_000, seed=4)
+    hub = _SplitHub()
+    decisions: list[Decision] = []
+    hub.endpoint(None).subscribe("swarm/t/robot/*/decision", lambda key, payload: decisions.append(Decision.from_msgpack(payload)))
+    mission, world = sc.mission(), sc.world()
+    sides = {"r1": "a", "r2": "a", "r3": "b", "r4": "b"}
+    agents = {
+        r.id: PeerAgent(
+            make_robot(sc, i, world, clock=FakeClock()), DistributedPlanner(mission, r.id), hub.endpoint(sides[r.id]), run="t", team=sc.ids,
+            iterations=sc.optimizer.iterations, wait_for=(), startup_timeout=10, max_age=0.5,
+        )  # fmt: skip
+        for i, r in enumerate(sc.robots)
+    }
+    threads = [threading.Thread(target=a.run, daemon=True) for a in agents.values()]
+    for t in threads:
+        t.start()
+
+    def steps_at_least(n: int) -> None:
+        deadline = time.monotonic() + 60
+        while min(a.steps_done for a in agents.values()) < n:
+            assert time.monotonic() < deadline, {r: a.steps_done for r, a in agents.items()}
+            time.sleep(0.01)
+
+    steps_at_least(40)
+    hub.cut(True)
+    split_at = {r: a.steps_done for r, a in agents.items()}
+    steps_at_least(max(split_at.values()) + 150)
+    during = {r: a.core.motion.position().copy() for r, a in agents.items()}
+    hub.cut(False)
+    healed_at = max(a.steps_done for a in agents.values())
+    steps_at_least(healed_at + 100)
+    for a in agents.values():
+        a.iterations = 0  # end the run: each stops at its next step
+    for t in threads:
+        t.join(timeout=20)
+        assert not t.is_alive()
+
+    mine = {r: [d for d in decisions if d.robot_id == r] for r in sides}
+    for rid, side in sides.items():
+        split = [d for d in mine[rid] if split_at[rid] + 20 <= d.step <= split_at[rid] + 140]
+        # Both sides went on deciding while split, each from its own side only, and moved.
+        assert len(split) > 100, (rid, len(split))
+        assert all({sides[j] for j, _ in d.used} <= {side} for d in split), rid
+        assert any(d.used for d in split), rid  # the two of a side still heard each other
+        healed = [d for d in mine[rid] if d.step > healed_at + 20]
+        assert any({sides[j] for j, _ in d.used} == {"a", "b"} for d in healed), rid  # and everyone again once healed
+        assert not np.array_equal(during[rid], sc.robots[list(sides).index(rid)].start)
