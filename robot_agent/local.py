@@ -3,8 +3,10 @@
 :class:`LocalOptimizerPlanner` runs any registered :class:`Optimizer` inside
 a robot agent over that robot's own coordinates only, with a J measured from
 its own polygon and those of the neighbours it heard (within the
-communication radius). The full distributed algorithm of the original
-authors is future work; this is the seam it plugs into.
+communication radius), still in lockstep with a coordinator's targets. The
+distributed variant with no coordinator in the loop is
+:mod:`robot_agent.distributed` (step logic) and :mod:`robot_agent.peer`
+(``swarm robot --distributed``).
 """
 
 from __future__ import annotations

@@ -82,7 +82,7 @@ class PeerAgent:
         self.inbox = Inbox()
         self.drops = Drops()
         self.steps_done = 0
-        self.step_ends: list[float] = []  # monotonic time each step's move was made: the robot's own pace
+        self._last_move: float | None = None  # monotonic time of the last move
         self._heard: dict[str, dict[int, RobotState]] = {}  # newest states per neighbour, by step
         self._heard_at: dict[str, float] = {}  # monotonic time of each neighbour's newest state
         self._alive: set[str] = set()
@@ -117,7 +117,7 @@ class PeerAgent:
                 self.core.act(Targets(step=k, robot_ids=(self.id,), targets=np.asarray(target, dtype=float)[None], J=J))
                 self._pace(alone=not neighbours)
                 self.steps_done += 1
-                self.step_ends.append(time.monotonic())
+                self._last_move = time.monotonic()
                 k += 1
             self._event("done", step=self.iterations - 1, detail=f"{self.steps_done} steps, {self.core.distance:.3f} m driven")
             if "recorder" in self.wait_for:
@@ -151,7 +151,7 @@ class PeerAgent:
         neighbours, once they hear it again, would have to skip ahead to it.
         """
         now = time.monotonic()
-        last = self.step_ends[-1] if self.step_ends else None
+        last = self._last_move
         if last is None:
             return
         if not alone:
