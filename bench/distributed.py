@@ -215,8 +215,9 @@ def decision_pace(rec: Recording | Path) -> dict[str, dict[str, float]]:
 def monitor_check(rec: Recording, sc: Scenario) -> dict[str, Any]:
     """The monitor's J against the recorded states: the steps it measured without a state the recorder has, and the last step's J from all of them.
 
-    The monitor publishes a step once no robot it waits for is missing; a robot
-    already done or gone is not waited for, so a state still in flight is left out.
+    The monitor publishes a step once every robot still up has reported it (or one
+    is 5 steps ahead), so ``short_steps`` should stay empty; a robot that died with
+    a state in flight is the one way in (this check is how that race was found).
     """
     log = parse_run(rec)
     short = {k: len(log.states.get(k, {})) - len(c.robot_ids) for k, c in sorted(log.coverage.items()) if len(c.robot_ids) < len(log.states.get(k, {}))}
