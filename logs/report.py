@@ -95,17 +95,19 @@ def load_run(path: str | Path) -> RunData:
     sc = scenario_of(rec)
     log = parse_run(rec)
     ids = sc.ids
-    steps = [k for k in log.steps if all(rid in log.states.get(k, {}) for rid in ids)]
+    measured = {k: t.J for k, t in log.targets.items()} or {k: c.J for k, c in log.coverage.items()}  # a distributed run: the monitor's
+    steps = [k for k in sorted(measured) if all(rid in log.states.get(k, {}) for rid in ids)]
     if not steps:
         raise LogError(f"{p}: no complete step recorded")
     positions = np.array([[log.states[k][rid].pose for rid in ids] for k in steps], dtype=float)
     polygons = [[log.states[k][rid].polygon for rid in ids] for k in steps]
-    J = [log.targets[k].J for k in steps]
+    J = [measured[k] for k in steps]
+    how = f"distributed {sc.optimizer.algorithm}" if log.decisions and not log.targets else sc.optimizer.algorithm
     if not _noisy(sc):
-        return RunData(sc, J, positions, polygons, f"{sc.name} ({sc.optimizer.algorithm}, seed {sc.seed})")
+        return RunData(sc, J, positions, polygons, f"{sc.name} ({how}, seed {sc.seed})")
     # A long run's J_true at evenly spread steps: the curve reads the same, the figure stays quick.
     at = np.unique(np.linspace(0, len(steps) - 1, min(len(steps), _TRUE_POINTS)).astype(int)).tolist()
-    return RunData(sc, J, positions, polygons, f"{sc.name} ({sc.optimizer.algorithm}, seed {sc.seed})", _true_J(sc, positions, at), at)
+    return RunData(sc, J, positions, polygons, f"{sc.name} ({how}, seed {sc.seed})", _true_J(sc, positions, at), at)
 
 
 def colour(i: int) -> tuple[float, float, float, float]:

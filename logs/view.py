@@ -49,11 +49,12 @@ from swarm.domain.geometry import as_polygon
 from swarm.domain.scenario import Scenario
 from transport import keys
 from transport.bus import Bus
-from transport.messages import Event, RobotState, Targets, decode
+from transport.messages import Coverage, Decision, Event, RobotState, Targets, decode
 
 __all__ = ["ViewTeam", "ViewModel", "Sink", "MemorySink", "FoxgloveServer", "LiveView", "Playback", "export_foxglove", "QUEUE"]
 
 QUEUE = 100_000  # samples waiting for the viewer; beyond this the oldest is dropped
+_SHOWN = ("robot_state", "targets", "coverage", "decision", "event")  # recorded kinds the view uses
 _MOVED = 0.1  # metres a robot moves before its polygon adds to the explored region again
 _COVERED = (0.3, 0.6, 1.0)
 _EXPLORED = (0.45, 0.75, 0.45)
@@ -93,6 +94,7 @@ class ViewModel:
         self.team = team or ViewTeam()
         self.states: dict[str, RobotState] = {}  # newest per robot
         self.targets: Targets | None = None  # newest
+        self.decided: dict[str, np.ndarray] = {}  # a distributed run's newest target of each robot, its own
         self.step = -1  # newest step with targets
         self.lost: set[str] = set()
         self.dropped: Counter[str] = Counter()  # messages that did not decode, by reason
@@ -147,6 +149,15 @@ class ViewModel:
             self.targets, self.step = msg, msg.step
             robots = sum(1 for r in msg.robot_ids if r not in self.lost)
             return [(fx.COVERAGE_TOPIC, fx.coverage_value(msg.J, msg.step, t_ns, robots=robots), t_ns)]
+        if isinstance(msg, Coverage):  # a distributed run: the monitor's J
+            if msg.step < self.step:
+                return []
+            self.step = msg.step
+            return [(fx.COVERAGE_TOPIC, fx.coverage_value(msg.J, msg.step, t_ns, robots=len(msg.robot_ids)), t_ns)]
+        if isinstance(msg, Decision):
+            if keys.parse_decision(key) == msg.robot_id:
+                self.decided[msg.robot_id] = np.array(msg.target)
+            return []
         if isinstance(msg, Event):
             if keys.parse_event(key) != msg.source:
                 self.dropped["spoofed_key"] += 1
@@ -191,7 +202,7 @@ class ViewModel:
         polys = [p if p.is_valid else shapely.make_valid(p) for p in polys if not p.is_empty]
         now = shapely.union_all(polys) if polys else Polygon()
         entities.append(fx.entity("coverage", t_ns, triangles=fx.fill(now, _COVERED, z=0.0, a=0.3)))
-        goal: dict[str, np.ndarray] = {}
+        goal: dict[str, np.ndarray] = dict(self.decided)
         if self.targets is not None:
             goal = {rid: self.targets.targets[i] for i, rid in enumerate(self.targets.robot_ids)}
         d = 2.0 * self.team.radius
@@ -447,18 +458,18 @@ class Playback:
 
     def __init__(self, rec: Recording, *, team: ViewTeam | None = None, rate: float = 1.0, max_hz: float = 20.0) -> None:
         self.rec, self.team, self.rate, self.max_hz = rec, team, rate, max_hz
-        self.messages: list[Recorded] = [m for m in rec.messages if m.kind in ("robot_state", "targets", "event")]
+        self.messages: list[Recorded] = [m for m in rec.messages if m.kind in _SHOWN]
         if not self.messages:
             raise LogError(f"{rec.path}: nothing to show (no states, targets or events recorded)")
         self.start_ns, self.end_ns = self.messages[0].log_time, self.messages[-1].log_time
         self.steps: dict[int, int] = {}  # step -> log time of its targets
         for m in self.messages:
-            if m.kind == "targets":
+            if m.kind in ("targets", "coverage"):
                 try:
                     msg = decode(m.data)
                 except ProtocolError:
                     continue
-                if isinstance(msg, Targets):
+                if isinstance(msg, Targets | Coverage):
                     self.steps.setdefault(msg.step, m.log_time)
         self._lock = threading.Lock()
         self._seek: int | None = None
@@ -609,7 +620,7 @@ def export_foxglove(rec: Recording, out: str | Path, *, explored_every: int = 10
             put(*o)
         last_t = first
         for m in rec.messages:
-            if m.kind not in ("robot_state", "targets", "event"):
+            if m.kind not in _SHOWN:
                 continue
             before = model.step
             for o in model.feed(m.topic, m.data, m.log_time):

@@ -85,6 +85,13 @@ def test_a_lockstep_distributed_run_is_swarm_sim_distributed_bit_for_bit_and_rep
     check = cli.run("replay", str(out / "run.mcap"), "--check", timeout=300)
     assert check.returncode == 0, check.stdout + check.stderr
     assert check.stdout.strip() == "verified 395 decisions of 5 robots and the J of 80 steps"
+    # The figure and the Foxglove export read a distributed recording too (the monitor's J, the robots' own targets).
+    fig = cli.run("report", str(out / "run.mcap"), "-o", str(tmp_path / "fig.png"), timeout=300)
+    assert fig.returncode == 0 and (tmp_path / "fig.png").stat().st_size > 10_000, fig.stderr
+    export = cli.run("replay", str(out / "run.mcap"), "--export-foxglove", str(tmp_path / "fx.mcap"), timeout=300)
+    assert export.returncode == 0, export.stderr
+    scenes = [m for m in read_recording(tmp_path / "fx.mcap").messages if m.topic == "/scene"]
+    assert len(scenes) >= 80
 
 
 def test_killing_two_of_eight_robots_does_not_slow_the_others_and_replay_verifies(cli, swarm_run, tmp_path):
