@@ -87,7 +87,7 @@ def _run_over_memory_bus(sc: Any) -> tuple[list[float], list[tuple[str, bytes]]]
     agents = [
         PeerAgent(
             make_robot(sc, i, world, clock=FakeClock()), DistributedPlanner(mission, r.id, lag=0), hub.peer(), run="t", team=sc.ids,
-            iterations=sc.optimizer.iterations, lockstep=True, wait_for=("coordinator",), startup_timeout=10, linger=0.1,
+            iterations=sc.optimizer.iterations, lockstep=True, comm_radius=sc.comm_radius, wait_for=("coordinator",), startup_timeout=10, linger=0.1,
         )  # fmt: skip
         for i, r in enumerate(sc.robots)
     ]
@@ -133,6 +133,20 @@ def test_lockstep_peers_and_their_monitor_over_the_memory_bus_are_simulate_distr
     del log.states[29]["r1"]
     bad = check_distributed(rec, log)  # type: ignore[arg-type]
     assert bad.mismatch == "robot r2, step 7: it used robot r1's state of step 29, which is not recorded"
+
+
+def test_with_a_communication_radius_robots_use_only_the_near_ones_and_peers_still_equal_the_simulation() -> None:
+    sc = load_scenario("obstacles4").replace(algorithm="cao", iterations=60, seed=3)
+    sc = dataclasses.replace(sc, comm_radius=2.5)
+    J, seen = _run_over_memory_bus(sc)
+    assert J == simulate_distributed(sc).J
+    log = _log_of(seen)
+    sizes = {len(d.used) for by_step in log.decisions.values() for d in by_step.values()}
+    assert min(sizes) < len(sc.robots) - 1, sizes  # some robot was out of earshot of some other
+    for rid, by_step in log.decisions.items():
+        for k, d in by_step.items():
+            own = log.states[k][rid].pose
+            assert all(np.hypot(*np.subtract(log.states[s][j].pose, own)) <= 2.5 for j, s in d.used)
 
 
 def test_simulate_distributed_is_reproducible_and_covers_more_than_it_started_with() -> None:

@@ -10,6 +10,7 @@ fixture, so the whole table costs about one interpreter start-up per core.
 from __future__ import annotations
 
 import json
+import math
 import os
 import resource
 import subprocess
@@ -78,7 +79,7 @@ OFFICE_CHANGED = (
     .replace("hybrid_spsa_steps = 15", "hybrid_spsa_steps = 7")
     .replace("pose_noise = 0.0", "pose_noise = 0.02")
     .replace("range_noise = 0.0", "range_noise = 0.03")
-    .replace("radius = 0.15", "radius = 0.2")
+    .replace("radius = 0.15", "radius = 0.2\ncomm_radius = 7.5")
 )
 
 
@@ -121,6 +122,7 @@ def test_every_field_lands_off_its_default(tmp_path: Path) -> None:
     assert type(sc.optimizer.iterations) is int
     assert sc.sensor == SensorSettings(pose_noise=0.02, range_noise=0.03)
     assert sc.radius == 0.2
+    assert sc.comm_radius == 7.5 and sc.mission().comm_radius == 7.5
     np.testing.assert_array_equal(sc.starts, [[1.5, 8.25], [20.0, 4.0]])
     np.testing.assert_array_equal(sc.ranges, [4.5, 6.0])
 
@@ -142,6 +144,7 @@ def test_defaults(tmp_path: Path) -> None:
     )
     assert sc.sensor == SensorSettings(pose_noise=0.0, range_noise=0.0)
     assert sc.radius == 0.15
+    assert sc.comm_radius == math.inf  # every robot hears every other
     assert sc.ids == ("r1", "r2", "r3")
 
 
@@ -314,6 +317,8 @@ BAD = [
     Bad("negative_pose_noise", VALID + "[sensor]\npose_noise = -0.1\n", ("sensor.pose_noise", "non-negative", "-0.1")),
     Bad("nan_range_noise", VALID + "[sensor]\nrange_noise = nan\n", ("sensor.range_noise", "finite", "nan")),
     Bad("negative_radius", VALID + "[robot]\nradius = -0.1\n", ("robot.radius", "positive", "-0.1")),
+    Bad("zero_comm_radius", VALID + "[robot]\ncomm_radius = 0\n", ("robot.comm_radius", "positive", "got 0")),
+    Bad("nan_comm_radius", VALID + "[robot]\ncomm_radius = nan\n", ("robot.comm_radius", "finite", "nan")),
     Bad("two_problems", "seed = true\n" + VALID + "[optimizer]\nL = 20\n", ("2 problems", "seed:", "boolean true", "optimizer.L:", "20")),
     Bad(
         "three_problems_in_one_section",
