@@ -294,9 +294,17 @@ def run(
     keep: str | None = None,
     out: str | Path = "bench/results/local",
     command: str = "python -m bench distributed",
+    runtime_only: bool = False,
 ) -> dict[str, Any]:
-    """Quality (in-process sims) then runtime (process runs, one at a time); write distributed.json, .md and .png."""
+    """Quality (in-process sims) then runtime (process runs, one at a time); write distributed.json, .md and .png.
+
+    ``runtime_only``: measure the runtime part again and keep the quality part of
+    the ``distributed.json`` already in ``out`` (the simulations are deterministic
+    and do not run the robot processes' code).
+    """
     t0 = time.perf_counter()
+    if runtime_only:
+        return _runtime_again(Path(out), runtime_iterations=runtime_iterations, teams=teams, startup_timeout=startup_timeout, step_timeout=step_timeout, keep=keep, command=command)
     envs = list(environments or default_environments())
     for e in envs:
         family_of(e)  # an unknown name fails before any work
@@ -320,29 +328,53 @@ def run(
     }
     results["quality"] = _quality(names, seeds, iterations, explore_max_robots=explore_max_robots, workers=workers, t0=t0)
     results["quality_wall_s"] = time.perf_counter() - t0
+    results["runtime"], kept = _runtime(teams, runtime_iterations, startup_timeout=startup_timeout, step_timeout=step_timeout, keep=keep)
+    if kept:
+        results["kept_runs"] = kept
+    results["wall_s"] = time.perf_counter() - t0
+    results["cpu_s"] = sum(r["cpu_s"] for r in results["quality"])
+    return _write(results, Path(out))
+
+
+def _runtime(teams: Sequence[int], iterations: int, *, startup_timeout: float, step_timeout: float, keep: str | None) -> tuple[list[dict[str, Any]], str | None]:
+    """The runtime rows, distributed then centralized per team size; and where the runs were kept, if they were."""
     work = Path(keep) if keep else Path(tempfile.mkdtemp(prefix="bench-distributed-"))
     work.mkdir(parents=True, exist_ok=True)
-    rows = []
+    rows: list[dict[str, Any]] = []
+    failed = False
     try:
         for m in teams:
             for distributed in (True, False):
-                row = _runtime_row(m, distributed, runtime_iterations, work, step_timeout=step_timeout, startup_timeout=startup_timeout)
+                row = _runtime_row(m, distributed, iterations, work, step_timeout=step_timeout, startup_timeout=startup_timeout)
                 rows.append(row)
                 print(_line(row), file=sys.stderr, flush=True)
     finally:
         failed = any(not r["ok"] for r in rows)
-        if keep or failed:
-            results["kept_runs"] = str(work)
-        else:
+        if not (keep or failed):
             shutil.rmtree(work, ignore_errors=True)
-    results["runtime"] = rows
-    results["wall_s"] = time.perf_counter() - t0
-    results["cpu_s"] = sum(r["cpu_s"] for r in results["quality"])
-    out_dir = Path(out)
+    return rows, (str(work) if keep or failed else None)
+
+
+def _runtime_again(out_dir: Path, *, runtime_iterations: int, teams: Sequence[int], startup_timeout: float, step_timeout: float, keep: str | None, command: str) -> dict[str, Any]:
+    path = out_dir / "distributed.json"
+    try:
+        results = json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        raise SystemExit(f"python -m bench distributed --runtime-only: cannot read the quality part from {path}: {exc}") from exc
+    t0 = time.perf_counter()
+    results["runtime"], kept = _runtime(teams, runtime_iterations, startup_timeout=startup_timeout, step_timeout=step_timeout, keep=keep)
+    results["settings"]["runtime_iterations"] = runtime_iterations
+    results["runtime_measured"] = {"command": command, "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "wall_s": time.perf_counter() - t0}
+    if kept:
+        results["kept_runs"] = kept
+    return _write(results, out_dir)
+
+
+def _write(results: dict[str, Any], out_dir: Path) -> dict[str, Any]:
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / "distributed.json").write_text(json.dumps(results, indent=1))
     redraw(out_dir)
-    print(f"wrote {out_dir / 'distributed.json'}, distributed.md and distributed.png in {results['wall_s']:.0f} s", file=sys.stderr)
+    print(f"wrote {out_dir / 'distributed.json'}, distributed.md and distributed.png", file=sys.stderr)
     return results
 
 
@@ -463,7 +495,8 @@ def markdown(results: dict[str, Any]) -> str:
         "times of its decisions (median, min–max over robots); centralized: steps / loop time. CPU from /proc between step 0's J and the last "
         "step's: the robots' per robot per step, and every process's (launcher included) per step. Memory: the swarm's peak summed PSS. "
         "Final J is the coordinator's or the monitor's; for a distributed run also J of every recorded state of the last step, and the steps "
-        "whose monitor J left out a state the recorder has (a robot already done or gone, or one two steps behind the fastest, is not waited for).",
+        "whose monitor J left out a state the recorder has (only a robot gone, or one 5 steps behind the fastest, is not waited for)."
+        + (f" Runtime re-measured on its own (`--runtime-only`) at {results['runtime_measured']['started']}, after the quality part." if "runtime_measured" in results else ""),
         "",
         "| robots | mode | completed | steps/s per robot | team steps/s | robot CPU ms / robot / step | all CPU ms / step | PSS GiB | robot RSS MiB "
         "| start-up s | final J | J, all last states | steps short (states) |",
@@ -550,6 +583,7 @@ def make_parser(add: Callable[..., argparse.ArgumentParser] | None = None) -> ar
     p.add_argument("--workers", type=int, default=2, help="worker processes for the simulations (default 2)")
     p.add_argument("--startup-timeout", type=float, default=120.0, help="seconds from launch to ready, per process run (default 120)")
     p.add_argument("--keep", default=None, metavar="DIR", help="keep every run's recording and logs here (default: kept only if a run fails)")
+    p.add_argument("--runtime-only", action="store_true", help="measure the runtime part again, keeping the quality part of the distributed.json in --out")
     p.add_argument("--redraw", action="store_true", help="only rewrite distributed.md and distributed.png from the distributed.json in --out")
     p.add_argument("--out", default=None, help="output directory (default bench/results/local, or bench/results/local/quick)")
     return p
@@ -567,6 +601,9 @@ def main(args: argparse.Namespace, *, local: str, command: str) -> int:
         chosen["teams"] = args.teams
     if args.iterations is not None:
         chosen["runtime_iterations"] = args.iterations
-    run(**chosen, explore_max_robots=args.explore_max_robots, workers=args.workers, startup_timeout=args.startup_timeout, keep=args.keep, out=out, command=command)
+    run(
+        **chosen, explore_max_robots=args.explore_max_robots, workers=args.workers, startup_timeout=args.startup_timeout, keep=args.keep, out=out,
+        command=command, runtime_only=args.runtime_only,
+    )  # fmt: skip
     return 0
 

@@ -13,8 +13,9 @@ states it used, and moves. Rules of the wait:
   at most a step apart from the neighbours they wait for.
 
 A neighbour whose liveliness token is gone is not waited for; one that is
-alive but silent for ``max_age`` seconds (frozen, cut off) is aged out and
-not waited for until it is heard again. Either way the others go on at once.
+alive but silent for ``max_age`` seconds, or five of the team's step periods
+if that is longer (frozen, cut off), is aged out and not waited for until it
+is heard again. Either way the others go on.
 """
 
 from __future__ import annotations
@@ -41,6 +42,7 @@ __all__ = ["PeerAgent", "MAX_AGE"]
 MAX_AGE = 1.0  # seconds a live neighbour may stay silent before it is no longer waited for
 _KEEP = 4  # states kept per neighbour (lockstep needs this step's; others may be a step ahead)
 _PACE_WINDOW = 50  # steps whose median period a robot alone keeps to
+_AGE_PERIODS = 5  # a silent neighbour is waited for at least this many of the team's step periods
 
 
 class PeerAgent:
@@ -226,19 +228,31 @@ class PeerAgent:
             return k in steps
         return bool(steps) and max(steps) >= k - 1
 
+    def age_bound(self) -> float:
+        """Seconds a live neighbour may stay silent: ``max_age``, or a few of the team's step periods if longer.
+
+        On a loaded machine (128 robots on 2 cores) a step takes about a second:
+        a fixed bound would age out everyone all the time, and the lag between
+        neighbours would no longer be bounded.
+        """
+        if not self._periods:
+            return self.max_age
+        return max(self.max_age, _AGE_PERIODS * sorted(self._periods)[len(self._periods) // 2])
+
     def _gather(self, k: int, own: RobotState) -> dict[str, RobotState]:
         """The neighbour states to decide step k from, after waiting as the module docstring says."""
+        max_age = self.age_bound()
         while True:
             now = time.monotonic()
             for rid in self._alive - self._aged:
-                if now - self._heard_at.get(rid, now) > self.max_age:
+                if now - self._heard_at.get(rid, now) > max_age:
                     self._aged.add(rid)
                     self.drops["aged_out"] += 1
             awaited = [rid for rid in self.team if rid in self._alive and rid not in self._aged and not self._ready(rid, k) and self._near(rid, own, k)]
             if not awaited:
                 break
             oldest = min(self._heard_at.get(rid, now) for rid in awaited)
-            item = self.inbox.get(max(0.0, oldest + self.max_age - now) + 0.001)
+            item = self.inbox.get(max(0.0, oldest + max_age - now) + 0.001)
             if item is None:
                 for rid in awaited:  # never heard at all: its first silence starts now
                     self._heard_at.setdefault(rid, time.monotonic())
@@ -252,6 +266,6 @@ class PeerAgent:
             if self.lockstep:
                 if k in steps:
                     chosen[rid] = steps[k]
-            elif rid in self._alive and (now - self._heard_at[rid] <= self.max_age or max(steps) >= k - 1):  # gone: not watching any more
+            elif rid in self._alive and (now - self._heard_at[rid] <= max_age or max(steps) >= k - 1):  # gone: not watching any more
                 chosen[rid] = steps[max(steps)]
         return {rid: st for rid, st in chosen.items() if math.hypot(st.pose[0] - own.pose[0], st.pose[1] - own.pose[1]) <= self.comm_radius}
