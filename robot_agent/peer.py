@@ -174,7 +174,7 @@ class PeerAgent:
         ahead = max((max(self._heard[rid]) for rid in self._alive if self._heard.get(rid)), default=k)
         if self.lockstep or ahead <= k + 1:
             return k
-        self._event("stale", step=ahead, detail=f"fell behind: from step {k} to the team's step {ahead}")
+        self._event("stale", step=ahead, detail=f"fell behind: skipped steps {k}-{ahead - 1}, to the team's step {ahead}")
         self.drops["steps_skipped"] += ahead - k
         return min(ahead, self.iterations - 1)
 

@@ -9,6 +9,7 @@ coordinator's step logic), so it lives in the face.
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 
 import numpy as np
@@ -22,6 +23,8 @@ from swarm.domain.geometry import coverage
 from transport.messages import RobotState
 
 __all__ = ["CheckResult", "check", "check_distributed", "rebuild"]
+
+_SKIPPED = re.compile(r"skipped steps (\d+)-(\d+)")
 
 
 @dataclass
@@ -105,7 +108,9 @@ def check_distributed(rec: Recording, log: RunLog) -> CheckResult:
     mission = sc.mission()
     n = 0
     rejoined = {rid: sorted(ev.step for ev in log.events if ev.kind == "joined" and ev.source == rid) for rid in log.decisions}
-    skipped = {(ev.source, ev.step) for ev in log.events if ev.kind == "stale"}  # a robot that fell behind and skipped to this step
+    # A robot that fell behind skipped from one step to another ("stale", see robot_agent.peer):
+    # the gap is explained only if its decision before the skip is recorded too.
+    skipped = {(ev.source, ev.step): int(m[1]) for ev in log.events if ev.kind == "stale" and (m := _SKIPPED.search(ev.detail))}
     for rid in sorted(log.decisions):
         if rid not in sc.ids:
             return CheckResult(n, f"robot {rid}: decisions recorded, but it is not in the scenario's team", unit="decisions")
@@ -114,9 +119,10 @@ def check_distributed(rec: Recording, log: RunLog) -> CheckResult:
         previous = None
         for k in sorted(log.decisions[rid]):
             d = log.decisions[rid][k]
-            if previous is not None and k > previous + 1 and (rid, k) not in skipped and not (lives and lives[0] <= k):
+            if previous is not None and k > previous + 1 and skipped.get((rid, k)) != previous + 1 and not (lives and lives[0] <= k):
+                last = skipped.get((rid, k), k) - 1  # the steps it skipped were never decided: not missing
                 return CheckResult(
-                    n, f"robot {rid}: its decisions of steps {previous + 1}-{k - 1} are not recorded (cut off or frozen while it decided them), so from step {k} on they cannot be re-derived", unit="decisions"
+                    n, f"robot {rid}: its decisions of steps {previous + 1}-{last} are not recorded (cut off or frozen while it decided them), so from step {k} on they cannot be re-derived", unit="decisions"
                 )  # fmt: skip
             previous = k
             while lives and lives[0] <= k:

@@ -20,7 +20,7 @@ from swarm.domain.clock import FakeClock
 from swarm.domain.geometry import own_share
 from swarm.domain.scenario import load_scenario
 from transport.bus import MemoryBus, key_matches
-from transport.messages import Coverage, Decision, RobotState, decode
+from transport.messages import Coverage, Decision, Event, RobotState, decode
 
 SQUARE = np.array([[0.0, 0.0], [4.0, 0.0], [4.0, 4.0], [0.0, 4.0]])
 
@@ -133,6 +133,14 @@ def test_lockstep_peers_and_their_monitor_over_the_memory_bus_are_simulate_distr
     del log.states[29]["r1"]
     bad = check_distributed(rec, log)  # type: ignore[arg-type]
     assert bad.mismatch == "robot r2, step 7: it used robot r1's state of step 29, which is not recorded"
+
+    # Decisions missing from the record: named as such, also when a skip ahead follows them.
+    log.decisions["r2"][7] = d
+    for k in (10, 11, 12):
+        del log.decisions["r2"][k]
+    log.events.append(Event(kind="stale", source="r2", robot_id="r2", step=13, detail="fell behind: skipped steps 12-12, to the team's step 13"))
+    bad = check_distributed(rec, log)  # type: ignore[arg-type]
+    assert bad.mismatch is not None and bad.mismatch.startswith("robot r2: its decisions of steps 10-11 are not recorded"), bad.mismatch
 
 
 def test_with_a_communication_radius_robots_use_only_the_near_ones_and_peers_still_equal_the_simulation() -> None:
