@@ -68,6 +68,7 @@ class MonitorNode:
         self.J: list[float] = []
         self._pending: dict[int, dict[str, RobotState]] = {}
         self._newest: dict[str, int] = {}
+        self._furthest = -1  # the newest step any robot reported
         self._alive: set[str] = set()
         self._seen: set[str] = set()  # robots ever alive
         self.next_step = 0
@@ -129,7 +130,7 @@ class MonitorNode:
         have = self._pending.get(k, {})
         if not have:
             return False
-        if max(self._newest.values(), default=-1) >= k + _AHEAD:
+        if self._furthest >= k + _AHEAD:
             return True
         waiting = [rid for rid in self._alive if rid not in have and self._newest.get(rid, k) <= k]
         return not waiting
@@ -138,7 +139,7 @@ class MonitorNode:
         """Step k has no state and never will: a robot has reported a step two later."""
         if self._pending.get(k) or not self._pending:
             return False
-        return max(self._newest.values(), default=-1) >= k + _AHEAD
+        return self._furthest >= k + _AHEAD
 
     def _publish(self, k: int) -> None:
         have = self._pending.pop(k)
@@ -182,3 +183,4 @@ class MonitorNode:
             return
         step[rid] = st
         self._newest[rid] = max(self._newest.get(rid, -1), st.step)
+        self._furthest = max(self._furthest, st.step)

@@ -141,9 +141,7 @@ class PeerAgent:
             item = self.inbox.get(min(0.2, deadline - time.monotonic()))
             if item is not None:
                 self._take(item)
-        if self.join:
-            return 0  # nobody to join: start the run
-        return 0  # the robots not up by now are heard when they come
+        return 0  # nobody to join, or robots not up by now: they are heard when they come
 
     def _pace(self, *, alone: bool) -> None:
         """Alone, keep the pace the team had; with neighbours, their states set it.

@@ -485,16 +485,14 @@ class Launcher:
         self.events.append(ev)
         return ev
 
-    def _dead_roles(self) -> set[str]:
-        """In a distributed run with its monitor gone: the recorder, whose end the monitor would have said."""
-        monitor = [c for c in self.children if c.role == "coordinator"]
-        return {"recorder"} if monitor and not monitor[-1].alive() and monitor[-1].proc is not None and monitor[-1].proc.returncode != 0 else set()
+    def _monitor(self) -> Child | None:
+        """The newest coordinator process (a distributed run's monitor), if one was started."""
+        return next((c for c in reversed(self.children) if c.role == "coordinator"), None)
 
     def _robots_finished(self) -> Event | None:
         """A distributed run whose monitor is gone is over once every robot process has exited."""
-        monitor = [c for c in self.children if c.role == "coordinator"]
-        robots = [c for c in self.children if c.role == "robot"]
-        if not monitor or monitor[-1].alive() or any(c.alive() for c in robots):
+        monitor = self._monitor()
+        if monitor is None or monitor.alive() or any(c.alive() for c in self.children if c.role == "robot"):
             return None
         ev = Event(kind="done", source="coordinator", step=self.last_step, detail="every robot finished; the monitor was gone")
         self.events.append(ev)
@@ -577,7 +575,7 @@ class Launcher:
             assert c.proc is not None
             if not self._joined(c):
                 continue  # started to join, but the run ended first: stop() reaps it at once
-            if c.role == "recorder" and self.distributed and c.role in self._dead_roles():
+            if c.role == "recorder" and self.distributed and (m := self._monitor()) is not None and m.proc is not None and m.proc.poll() not in (None, 0):
                 continue  # it waits for the dead monitor's "done": stop() seals the file at once
             try:
                 c.proc.wait(timeout=max(0.1, deadline - time.monotonic()))
