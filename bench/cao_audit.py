@@ -263,7 +263,7 @@ def run_variant(sc: Scenario, variant: str) -> dict[str, Any]:
         states = [rb.sense(k) for rb in robots]
         x = np.array([s.pose for s in states], dtype=float)
         polys = [s.polygon for s in states]
-        J = coverage(polys, mission.free_area)
+        J = coverage(polys, mission.free_area, x)
         J_true.append(J)  # noiseless: the measured J is the true J
         clearance = min(clearance, *(world.clearance(p) for p in x))
         feasible = rule(k, x, polys)

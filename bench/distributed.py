@@ -225,7 +225,8 @@ def monitor_check(rec: Recording, sc: Scenario) -> dict[str, Any]:
     if last is None:
         return {"short_steps": short}
     have = log.states[last]
-    J = coverage([have[rid].polygon for rid in sc.ids if rid in have], sc.mission().free_area)
+    team = [have[rid] for rid in sc.ids if rid in have]
+    J = coverage([s.polygon for s in team], sc.mission().free_area, [s.pose for s in team])
     return {"short_steps": short, "last_step": last, "last_states": len(have), "last_J_all_states": J, "last_monitor_robots": len(log.coverage[last].robot_ids) if last in log.coverage else 0}
 
 

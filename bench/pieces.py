@@ -31,6 +31,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import shapely
+from shapely.geometry import Polygon
 
 from bench.pingpong import percentile
 from bench.scenarios import scattered
@@ -147,7 +149,8 @@ def coordinator_vs_team(teams: Sequence[int] = (5, 16, 32, 64), *, repeat: int =
         rows.append(
             {
                 "robots": m,
-                "union_ms": time_call(lambda: coverage(polys, mission.free_area), repeat=repeat),
+                "union_ms": time_call(lambda: coverage(polys, mission.free_area, x), repeat=repeat),
+                "union_shapely_ms": time_call(lambda: shapely.union_all([Polygon(p) for p in polys]).area / mission.free_area, repeat=repeat),
                 "feasibility_ms": time_call(lambda: Feasibility.for_mission(polys, mission)(candidates), repeat=repeat),
                 "cao_step_ms": time_call(cao_step, repeat=repeat),
                 "polygon_vertices_mean": float(np.mean([len(p) for p in polys])),

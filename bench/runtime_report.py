@@ -294,13 +294,17 @@ def pieces_lines(p: dict[str, Any]) -> list[str]:
     lines += [
         "",
         "Coordinator pieces vs team size M, ms (scattered scenario, robots spread at random, L = 21, N = 30; feasibility is building "
-        "the check from the M polygons and judging N candidates; the goal for the union and feasibility at M = 64 is 2 ms):",
+        "the check from the M polygons and judging N candidates; J union is `coverage` as the coordinator calls it (the compiled kernel), "
+        "shapely's `union_all` of the same polygons beside it; the goal for the union and feasibility at M = 64 is 2 ms):",
         "",
-        "| M | J union | feasibility | CAO observe + propose | vertices per polygon |",
-        "|---:|---:|---:|---:|---:|",
+        "| M | J union | shapely union | feasibility | CAO observe + propose | vertices per polygon |",
+        "|---:|---:|---:|---:|---:|---:|",
     ]
     for r in p["coordinator"]:
-        lines.append(f"| {r['robots']} | {r['union_ms']:.2f} | {r['feasibility_ms']:.2f} | {r['cao_step_ms']:.2f} | {r['polygon_vertices_mean']:.0f} |")
+        shapely_ms = f"{r['union_shapely_ms']:.2f}" if "union_shapely_ms" in r else "-"
+        lines.append(
+            f"| {r['robots']} | {r['union_ms']:.2f} | {shapely_ms} | {r['feasibility_ms']:.2f} | {r['cao_step_ms']:.2f} | {r['polygon_vertices_mean']:.0f} |"
+        )
     lines += ["", "CAO step vs regressor terms L (window L + T_h), ms:", "", "| L | M | window | CAO step | least-squares fit |", "|---:|---:|---:|---:|---:|"]
     for r in p["cao_terms"]:
         lines.append(f"| {r['L']} | {r['robots']} | {r['window']} | {r['cao_step_ms']:.3f} | {r['fit_ms']:.3f} |")

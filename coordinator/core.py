@@ -65,7 +65,7 @@ class CoordinatorCore:
         x = np.array([s.pose for s in ordered], dtype=float)  # (M, 2) metres
         polygons = [s.polygon for s in ordered]
         if J is None:
-            J = coverage(polygons, self.mission.free_area)
+            J = coverage(polygons, self.mission.free_area, x)
         feasible = Feasibility.for_mission(polygons, self.mission)
         self.optimizer.observe(k, x, J)
         x_next = feasible.limit(x, self.optimizer.propose(k, x, feasible))

@@ -144,7 +144,7 @@ class MonitorNode:
     def _publish(self, k: int) -> None:
         have = self._pending.pop(k)
         team = tuple(rid for rid in self.ids if rid in have)
-        J = coverage([have[rid].polygon for rid in team], self.mission.free_area)
+        J = coverage([have[rid].polygon for rid in team], self.mission.free_area, [have[rid].pose for rid in team])
         self.J.append(J)
         msg = Coverage(step=k, robot_ids=team, J=J, final=k + 1 >= self.iterations, t_ns=self.clock.now_ns())
         self.bus.publish(keys.coverage(self.run_id), msg.to_msgpack())

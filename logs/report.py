@@ -69,7 +69,7 @@ _TRUE_POINTS = 1000  # most steps J_true is recomputed at for a figure (a visibi
 def _true_J(sc: Scenario, positions: np.ndarray, steps: Sequence[int]) -> list[float]:
     """Noiseless J of the positions ((K, M, 2) metres) at ``steps``, from the scenario's map."""
     world = sc.world()
-    return [coverage([visibility_polygon(world, x, r) for x, r in zip(positions[k], sc.ranges)], world.area) for k in steps]
+    return [coverage([visibility_polygon(world, x, r) for x, r in zip(positions[k], sc.ranges)], world.area, positions[k]) for k in steps]
 
 
 def load_run(path: str | Path) -> RunData:

@@ -37,7 +37,11 @@ class LocalOptimizerPlanner:
 
     def plan(self, step: int, own: RobotState, neighbours: dict[str, RobotState]) -> np.ndarray | None:
         x = np.array([own.pose], dtype=float)  # (1, 2) metres
-        J = coverage([own.polygon, *(n.polygon for n in neighbours.values())], self.mission.free_area)
+        J = coverage(
+            [own.polygon, *(n.polygon for n in neighbours.values())],
+            self.mission.free_area,
+            [own.pose, *(n.pose for n in neighbours.values())],
+        )
         self.optimizer.observe(step, x, J)
         self.neighbours_heard.append(len(neighbours))
         feasible = Feasibility.for_mission([own.polygon], self.mission)

@@ -764,10 +764,14 @@ def _coverage_from_states(path: Path, scenario: Scenario, steps: set[int]) -> di
     from logs.replay import decode_recorded
     from swarm.domain.geometry import coverage
 
-    polygons: dict[int, dict[str, np.ndarray]] = {}
+    states: dict[int, dict[str, RobotState]] = {}
     for m in stream_recording(path):
         msg = decode_recorded(m, Counter())
         if isinstance(msg, RobotState) and msg.step in steps:
-            polygons.setdefault(msg.step, {}).setdefault(msg.robot_id, msg.polygon)
+            states.setdefault(msg.step, {}).setdefault(msg.robot_id, msg)
     area = scenario.mission().free_area
-    return {k: coverage([p[rid] for rid in scenario.ids if rid in p], area) for k, p in polygons.items()}
+    J = {}
+    for k, have in states.items():
+        team = [have[rid] for rid in scenario.ids if rid in have]
+        J[k] = coverage([s.polygon for s in team], area, [s.pose for s in team])
+    return J

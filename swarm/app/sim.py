@@ -84,7 +84,7 @@ def make_robot(scenario: Scenario, index: int, world: World, *, clock: Clock | N
 
 def true_coverage(world: World, positions: np.ndarray, ranges: np.ndarray) -> float:
     """Noiseless J of a configuration: positions (M, 2), ranges (M,), metres."""
-    return coverage([visibility_polygon(world, p, r) for p, r in zip(positions, ranges)], world.area)
+    return coverage([visibility_polygon(world, p, r) for p, r in zip(positions, ranges)], world.area, positions)
 
 
 def simulate(scenario: Scenario, *, progress: Progress | None = None, clock: Clock | None = None) -> SimResult:
@@ -137,7 +137,7 @@ def simulate_distributed(scenario: Scenario, *, progress: Progress | None = None
     for k in range(K):
         truth = np.array([rb.motion.position() for rb in robots])
         states = {rb.robot_id: RobotState.from_msgpack(rb.sense(k).to_msgpack()) for rb in robots}
-        J = coverage([st.polygon for st in states.values()], mission.free_area)
+        J = coverage([st.polygon for st in states.values()], mission.free_area, [st.pose for st in states.values()])
         result.J.append(J)
         result.J_true.append(true_coverage(world, truth, scenario.ranges) if noisy else J)
         result.positions.append(truth.tolist())

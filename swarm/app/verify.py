@@ -65,7 +65,7 @@ def _replay_into(rec: Recording, log: RunLog | None = None) -> tuple[Coordinator
             return core, CheckResult(n, f"step {k}: {exc}")
         ordered = [states[rid] for rid in t.robot_ids]
         polygons = [s.polygon for s in ordered]
-        J_poly = coverage(polygons, core.mission.free_area)
+        J_poly = coverage(polygons, core.mission.free_area, [s.pose for s in ordered])
         if J_poly != t.J:
             return core, CheckResult(n, f"step {k}: recorded J {t.J!r} is not the coverage of the recorded polygons ({J_poly!r})")
         _, proposed = core.decide(k, ordered, J=t.J)
@@ -151,7 +151,7 @@ def check_distributed(rec: Recording, log: RunLog) -> CheckResult:
         missing = [rid for rid in c.robot_ids if rid not in states]
         if missing:
             return CheckResult(n, f"step {k}: the monitor's J uses robot {missing[0]}, whose state is not recorded", unit="decisions")
-        J = coverage([states[rid].polygon for rid in c.robot_ids], mission.free_area)
+        J = coverage([states[rid].polygon for rid in c.robot_ids], mission.free_area, [states[rid].pose for rid in c.robot_ids])
         if J != c.J:
             return CheckResult(n, f"step {k}: the monitor's recorded J {c.J!r} is not the coverage of the recorded polygons ({J!r})", unit="decisions")
     return CheckResult(n, unit=f"decisions of {len(log.decisions)} robots and the J of {len(log.coverage)} steps")

@@ -10,3 +10,6 @@ def safe_points(ring: np.ndarray, points: np.ndarray, radius: float, /) -> bytes
 
 def feasible(rings: np.ndarray, offsets: np.ndarray, candidates: np.ndarray, radius: float, separation: float, /) -> bytes:
     """(V, 2) rings, (M + 1,) int64 offsets, (N, M, 2) candidates -> bytes of (N,) uint8."""
+
+def union_area(rings: np.ndarray, offsets: np.ndarray, centres: np.ndarray = ..., /) -> float:
+    """(V, 2) rings, (M + 1,) int64 offsets[, (M, 2) centres] -> the union's area; -1.0 if a ring crosses itself or is not finite."""

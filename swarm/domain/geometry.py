@@ -27,6 +27,7 @@ import numpy as np
 import shapely
 from shapely.geometry import MultiPolygon, Polygon
 
+from swarm.domain._kernels import union_area as _union_area
 from swarm.domain._kernels import visibility as _visibility
 
 __all__ = [
@@ -115,8 +116,31 @@ def visibility_polygon(world: World, position: Sequence[float] | np.ndarray, r: 
     return np.frombuffer(bytearray(out), dtype=float).reshape(-1, 2)
 
 
-def union_area(polygons: Sequence[np.ndarray | Polygon]) -> float:
-    """Area of the union of polygons (vertex arrays or shapely), square metres."""
+def union_area(polygons: Sequence[np.ndarray | Polygon], centres: np.ndarray | Sequence[Sequence[float]] | None = None) -> float:
+    """Area of the union of polygons (vertex arrays or shapely), square metres.
+
+    Vertex arrays go to the compiled kernel (``_kernels.c``: Green's theorem over
+    the pieces of edges no other polygon covers; 4-5x shapely's union at 64
+    robots), which agrees with shapely to rounding on simple polygons. A polygon
+    that crosses itself, a coordinate that is not finite, or a shapely input
+    takes shapely's path (``make_valid``, then the union).
+
+    centres: optional ``(M, 2)`` metres, one point per polygon about which it is
+    star-shaped if it came from a sensor (each robot's reported position). It
+    only spares the kernel the test that a polygon does not cross itself; the
+    area does not depend on it.
+    """
+    if all(isinstance(g, np.ndarray) for g in polygons):
+        rings = [np.ascontiguousarray(g, dtype=float).reshape(-1, 2) for g in polygons]
+        offsets = np.zeros(len(rings) + 1, dtype=np.int64)
+        np.cumsum([len(r) for r in rings], out=offsets[1:])
+        packed = np.concatenate(rings) if rings else np.empty((0, 2))
+        if centres is None:
+            area = _union_area(packed, offsets)
+        else:
+            area = _union_area(packed, offsets, np.ascontiguousarray(centres, dtype=float).reshape(len(rings), 2))
+        if area >= 0.0:
+            return area
     geoms = [g if isinstance(g, Polygon) else as_polygon(g) for g in polygons]
     geoms = [g if g.is_valid else shapely.make_valid(g) for g in geoms if not g.is_empty]
     if not geoms:
@@ -147,6 +171,8 @@ def own_share(own: np.ndarray, others: Sequence[np.ndarray]) -> float:
     return float(mine.difference(shapely.union_all(pieces)).area)
 
 
-def coverage(polygons: Sequence[np.ndarray | Polygon], free_area: float) -> float:
-    """Eq. (10)-(12): J = area(union of monitored sets) / area(free space)."""
-    return union_area(polygons) / free_area
+def coverage(
+    polygons: Sequence[np.ndarray | Polygon], free_area: float, centres: np.ndarray | Sequence[Sequence[float]] | None = None
+) -> float:
+    """Eq. (10)-(12): J = area(union of monitored sets) / area(free space); centres as for :func:`union_area`."""
+    return union_area(polygons, centres) / free_area
