@@ -877,13 +877,14 @@ static double union_area_of(const double *v, const long long *off, Py_ssize_t M,
             b->x1 = MAX2(b->x1, ebox[k].x1), b->y1 = MAX2(b->y1, ebox[k].y1);
             double dx = e->bx - e->ax, dy = e->by - e->ay, fx = f->bx - f->ax, fy = f->by - f->ay;
             double cr = dx * fy - dy * fx;
-            if (fabs(cr) <= UNION_EPS * sqrt((dx * dx + dy * dy) * (fx * fx + fy * fy)) && dx * fx + dy * fy < 0.0) {
+            if (dx * fx + dy * fy < 0.0 && fabs(cr) <= UNION_EPS * sqrt((dx * dx + dy * dy) * (fx * fx + fy * fy))) {
                 result = -1.0;
                 goto done;
             }
             if (star) {
                 double px = e->ax - cx, py = e->ay - cy, qx = e->bx - cx, qy = e->by - cy;
-                if (px * qy - py * qx < -STAR_TOL * sqrt((px * px + py * py) * (qx * qx + qy * qy)))
+                double turn = px * qy - py * qx;
+                if (turn < 0.0 && turn < -STAR_TOL * sqrt((px * px + py * py) * (qx * qx + qy * qy)))
                     star = 0;
                 else if ((py > 0.0) != (qy > 0.0) && py * (qx - px) - px * (qy - py) < 0.0 && (qy > 0.0))
                     turns++;
@@ -1032,6 +1033,11 @@ static double union_area_of(const double *v, const long long *off, Py_ssize_t M,
             const Box *bj = &pbox[u.cand[c]];
             if (bj->x0 > ex1 || bj->x1 < ex0 || bj->y0 > ey1 || bj->y1 < ey0) continue;
             u.near[nn++] = u.cand[c];
+        }
+        if (nn == 0 && pi->star) { /* no other ring reaches this edge */
+            area2 += cross;
+            carried = 0;
+            continue;
         }
         if (quiet) {
             by = nn ? covered_at(&u, nn, i, e->ax + 0.5 * dx, e->ay + 0.5 * dy, 0.5, NULL, 0, -1) : -1;
