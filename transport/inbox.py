@@ -16,14 +16,17 @@ class Drops(Counter[str]):
 
 class Inbox:
     def __init__(self) -> None:
-        self._q: queue.Queue[tuple[str, Any]] = queue.Queue()
+        # SimpleQueue: put and get in C, without the Condition of queue.Queue (every
+        # message of every process passes through one of these).
+        self._q: queue.SimpleQueue[tuple[str, Any]] = queue.SimpleQueue()
 
     def put(self, kind: str, item: Any) -> None:
         self._q.put((kind, item))
 
     def callback(self, kind: str) -> Any:
         """A bus callback pushing (kind, (key, payload)) for every sample."""
-        return lambda key, payload: self._q.put((kind, (key, payload)))
+        put = self._q.put
+        return lambda key, payload: put((kind, (key, payload)))
 
     def get(self, timeout: float) -> tuple[str, Any] | None:
         """Next item, or None after ``timeout`` seconds.
