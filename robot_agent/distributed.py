@@ -107,7 +107,7 @@ class DistributedPlanner:
     def plan(self, step: int, own: RobotState, neighbours: Mapping[str, RobotState]) -> tuple[np.ndarray, float]:
         """(2,) where to go after ``step`` and the own share J it measured, from this step's state and the neighbours used."""
         used = [neighbours[rid] for rid in sorted(neighbours)]  # a fixed order: the result must not depend on arrival
-        J = own_share(own.polygon, [n.polygon for n in used]) / self.mission.free_area
+        J = own_share(own.polygon, [n.polygon for n in used], own.pose, [n.pose for n in used]) / self.mission.free_area
         x = np.array([own.pose], dtype=float)  # (1, 2) metres
         others = np.array([n.pose for n in used], dtype=float).reshape(-1, 2)
         keep = np.array([self.mission.separation + self.margin(step, n.step) for n in used], dtype=float)

@@ -148,27 +148,36 @@ def union_area(polygons: Sequence[np.ndarray | Polygon], centres: np.ndarray | S
     return float(shapely.union_all(geoms).area)
 
 
-def own_share(own: np.ndarray, others: Sequence[np.ndarray]) -> float:
+def own_share(
+    own: np.ndarray,
+    others: Sequence[np.ndarray],
+    centre: Sequence[float] | None = None,
+    centres: np.ndarray | Sequence[Sequence[float]] | None = None,
+) -> float:
     """Area of ``own`` that none of ``others`` covers, square metres (vertex arrays, metres).
 
     Only the polygons whose bounding boxes meet ``own``'s take part (the others
-    cannot change it), each clipped to that box first: the union is then of
-    small pieces. This is what one robot adds to the team's union.
+    cannot change it): the area of their union with ``own`` less that of their
+    union alone (:func:`union_area`). This is what one robot adds to the team's
+    union. centre and centres: the robots' reported positions, as for
+    :func:`union_area` (own's, then the others' in their order).
     """
-    mine = as_polygon(own)
-    if mine.is_empty:
+    own = np.ascontiguousarray(own, dtype=float).reshape(-1, 2)
+    if len(own) < 3:
         return 0.0
-    mine = mine if mine.is_valid else shapely.make_valid(mine)
-    x0, y0, x1, y1 = mine.bounds
-    near = [o for o in others if len(o) >= 3 and o[:, 0].min() <= x1 and o[:, 0].max() >= x0 and o[:, 1].min() <= y1 and o[:, 1].max() >= y0]
-    if not near:
-        return float(mine.area)
-    geoms = shapely.polygons(near) if len({len(o) for o in near}) == 1 else np.array([Polygon(o) for o in near], dtype=object)
-    bad = ~shapely.is_valid(geoms)
-    if bad.any():
-        geoms[bad] = shapely.make_valid(geoms[bad])
-    pieces = shapely.clip_by_rect(geoms, x0, y0, x1, y1)
-    return float(mine.difference(shapely.union_all(pieces)).area)
+    x0, y0 = own.min(axis=0)
+    x1, y1 = own.max(axis=0)
+    near = [
+        i
+        for i, o in enumerate(others)
+        if len(o) >= 3 and o[:, 0].min() <= x1 and o[:, 0].max() >= x0 and o[:, 1].min() <= y1 and o[:, 1].max() >= y0
+    ]
+    if centre is None or centres is None:
+        share = union_area([own, *(others[i] for i in near)]) - union_area([others[i] for i in near])
+    else:
+        c = np.asarray(centres, dtype=float).reshape(-1, 2)
+        share = union_area([own, *(others[i] for i in near)], [centre, *c[near]]) - union_area([others[i] for i in near], c[near])
+    return max(share, 0.0)  # a difference of two areas: a covered polygon can come out a rounding below 0
 
 
 def coverage(

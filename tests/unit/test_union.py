@@ -181,3 +181,16 @@ def test_simple_polygons_that_are_not_star_shaped() -> None:
         polys += [star(rng, c, 30, 0.5, 3.0) for c in rng.uniform(0, 8, size=(3, 2))]
         assert kernel(polys) >= 0.0  # simple: the kernel takes them
         agree(polys)
+
+
+def test_own_share_is_the_part_no_other_polygon_covers() -> None:
+    from swarm.domain.geometry import own_share
+
+    rng = np.random.default_rng(9)
+    for _ in range(20):
+        centres = rng.uniform(0, 10, size=(6, 2))
+        polys = [star(rng, c, 50, 1.0, 4.0) for c in centres]
+        want = Polygon(polys[0]).difference(shapely.union_all([Polygon(p) for p in polys[1:]])).area
+        assert own_share(polys[0], polys[1:]) == pytest.approx(want, rel=1e-9, abs=1e-9)
+        assert own_share(polys[0], polys[1:], centres[0], centres[1:]) == pytest.approx(want, rel=1e-9, abs=1e-9)
+    assert own_share(polys[0], [polys[0]]) == 0.0  # covered whole: never a rounding below zero
