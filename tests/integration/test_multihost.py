@@ -11,12 +11,14 @@ In the first two tests every process is a Zenoh peer that connects to the router
 directly), over mutual TLS with one certificate per process naming the addresses,
 as the README's "Across machines" recipe does. In the third, two sites: the robots
 are clients of the first router and the coordinator and recorder clients of the
-second, which connects to the first, so every message crosses both routers. Only
-addresses inside the namespaces made here are used.
+second, which connects to the first, so every message crosses both routers. In
+the fourth, a distributed team (robots as clients of a router on the site2 host)
+is cut in two. Only addresses inside the namespaces made here are used.
 """
 
 import json
 import time
+from pathlib import Path
 
 import pytest
 from _netns import Hosts, available
@@ -150,3 +152,77 @@ def test_two_sites_through_chained_routers_equal_swarm_sim(cli, hosts, certs, ro
         assert second.poll() is None  # the second router carried the run and is still up
     finally:
         c.reap()
+
+
+PARTITION_CUT = 3.0
+PARTITIONS = ["--zenoh-config", str(Path(__file__).resolve().parents[2] / "docs" / "zenoh-partitions.json5")]
+
+
+def _decisions(path):
+    """robot id -> [(receive time ns, step)], from the recording, in receive order."""
+    from mcap.reader import make_reader
+
+    from transport.messages import Decision
+
+    out = {}
+    with open(path, "rb") as f:
+        for _, channel, m in make_reader(f).iter_messages():
+            if channel.topic.endswith("/decision"):
+                d = Decision.from_msgpack(m.data)
+                out.setdefault(d.robot_id, []).append((m.log_time, d.step))
+    return {rid: sorted(rows) for rid, rows in out.items()}
+
+
+def test_a_distributed_team_cut_in_two_keeps_deciding_on_both_sides(cli, hosts, certs, tmp_path):
+    """Distributed robots, clients of a router (as ``swarm run --distributed``); host a cut off for 3 s.
+
+    The connected side (r3, r4, the monitor and the recorder) waits for r1 and r2
+    at most its age bound, then goes on; the router closes the dead links within
+    the second docs/zenoh-partitions.json5 allows (by default it would block the
+    others' messages for 5 s). Cut off, r1 and r2 keep deciding on their own and,
+    healed, are heard again and skip to the team's step.
+    """
+    from conftest import Cli
+
+    c = Cli()
+    router = f"tls/{hosts.addr['site2']}:7447"
+    try:
+        hub = c.start("router", "--listen", router, *LEASE, *certs, *PARTITIONS, "--run-id", "split", prefix=hosts.prefix("site2"))
+        hub.wait_for_output("zenoh router listening", 30)
+        common = ["convex", "--run-id", "split", "--iterations", str(ITERATIONS), "--seed", "1", *LEASE, *certs, *PARTITIONS]
+        on = ["--connect", router, "--mode", "client"]
+        out = tmp_path / "run.mcap"
+        recorder = c.start("record", *common, *on, "--out", str(out), "--until-done", "4", prefix=hosts.prefix("control"))
+        monitor = c.start("coordinator", *common, *on, "--monitor", "--wait-for", "recorder", prefix=hosts.prefix("control"))
+        robots = [
+            c.start("robot", *common, *on, "--id", rid, "--distributed", "--wait-for", "coordinator,recorder", prefix=hosts.prefix(host))
+            for host, ids in ROBOTS.items()
+            for rid in ids
+        ]
+        monitor.wait_for_output("the team is stepping", 60)
+        time.sleep(0.5)
+        cut = time.time_ns()
+        hosts.link("a", up=False)
+        time.sleep(PARTITION_CUT)
+        hosts.link("a", up=True)
+        healed = time.time_ns()
+        for p in [*robots, monitor, recorder]:
+            assert p.wait(240) == 0, p.stderr + p.stdout
+    finally:
+        c.reap()
+    decisions = _decisions(out)
+    for rid in ROBOTS["b"]:  # never cut off: decided all along, with short waits
+        rows = decisions[rid]
+        during = [t for t, _ in rows if cut <= t <= healed]
+        assert len(during) >= 20, (rid, len(during))
+        times = [cut, *during, healed]
+        gaps = [b - a for a, b in zip(times, times[1:])]
+        assert max(gaps) < 2.5e9, (rid, max(gaps) / 1e9)  # age bound 1 s + a dead link closed within 1 s
+        assert rows[-1][1] >= ITERATIONS - 2  # to the end (the last step has nothing left to decide)
+    for rid in ROBOTS["a"]:
+        rows = decisions[rid]
+        before = max(k for t, k in rows if t < cut)
+        after = [k for t, k in rows if t > healed]
+        assert after, f"{rid} was not heard again"
+        assert after[0] >= before + 20, (rid, before, after[0])  # it went on deciding while cut off
+        assert after[-1] >= ITERATIONS - 50  # and was heard to the end of the run
