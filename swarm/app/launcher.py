@@ -558,8 +558,9 @@ class Launcher:
     def wait(self) -> dict[str, Any]:
         """Follow the run to its end, reap everything, and write ``summary.json``.
 
-        If the run is aborted (LaunchError), every child is reaped first and
-        ``summary.json`` still says what was recorded, with ``aborted`` set to why.
+        If the run is aborted (LaunchError) or interrupted (Ctrl-C, SIGTERM,
+        SIGHUP), every child is reaped first and ``summary.json`` still says what
+        was recorded, with ``aborted`` set to why.
         """
         t0 = time.perf_counter()
         budget = self.step_timeout * (self.scenario.optimizer.iterations + 2)
@@ -568,6 +569,11 @@ class Launcher:
         except LaunchError as exc:
             self.stop()  # the recorder finishes the file on SIGINT
             self._write_summary(self._aborted_summary(str(exc), loop_s=time.perf_counter() - t0))
+            raise
+        except KeyboardInterrupt:
+            how = _interrupted.get("by", "SIGINT")
+            self.stop()
+            self._write_summary(self._aborted_summary(f"interrupted by {how}", loop_s=time.perf_counter() - t0))
             raise
         loop_s = time.perf_counter() - t0
         deadline = time.monotonic() + 30.0
@@ -642,6 +648,9 @@ def _cause(returncode: int | None, *, short: bool = False) -> str:
     return f"exit status {returncode}" if short else f"exited with status {returncode}"
 
 
+_interrupted: dict[str, str] = {}  # the signal that interrupted the run, for its summary
+
+
 def _interrupt_on_termination() -> dict[int, Any]:
     """Make SIGTERM and SIGHUP behave like Ctrl-C, so the children are reaped on them too."""
     import threading
@@ -650,6 +659,7 @@ def _interrupt_on_termination() -> dict[int, Any]:
         return {}
 
     def interrupt(signum: int, frame: object) -> None:
+        _interrupted["by"] = signal.Signals(signum).name
         raise KeyboardInterrupt
 
     return {sig: signal.signal(sig, interrupt) for sig in (signal.SIGTERM, signal.SIGHUP)}

@@ -116,7 +116,12 @@ def run_main(
         print(f"{label}: {how}", file=sys.stderr)
         extra = ", a viewer" if view is not None else ""
         print(f"{label}: starting recorder{extra}, {'monitor' if distributed else 'coordinator'} and {len(sc.robots)} robot processes ...", file=sys.stderr)
-    summary = launcher.run()
+    try:
+        summary = launcher.run()
+    except KeyboardInterrupt:
+        if (out / "summary.json").exists():
+            print(f"{label}: interrupted; what was recorded is in {launcher.mcap_path} and {out / 'summary.json'}", file=sys.stderr)
+        raise
     if not quiet:
         J = summary["J"]
         print(f"J: first {J[0]:.4f}  best {max(J):.4f}  last {J[-1]:.4f}  ({summary['loop_s']:.2f} s loop)")

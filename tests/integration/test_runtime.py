@@ -147,6 +147,11 @@ def test_children_do_not_outlive_a_terminated_or_killed_launcher(cli, tmp_path, 
     os.kill(proc.pid, sig)  # only the launcher: its children are in sessions of their own
     proc.wait(60)
     wait_until(lambda: not any(pid_alive(p) for p in children), 15, "children to be gone")
+    if sig == signal.SIGTERM:  # it had the time to say what was recorded, and why it stopped
+        summary = json.loads((tmp_path / "D" / "summary.json").read_text())
+        assert summary["aborted"] == "interrupted by SIGTERM"
+        assert len(summary["J"]) >= 1 and summary["recording_complete"]
+        assert "interrupted; what was recorded is in" in proc.stderr
 
 
 def test_children_die_with_a_killed_launcher_that_ignores_sigint(tmp_path):
