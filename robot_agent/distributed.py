@@ -28,12 +28,12 @@ from collections.abc import Mapping
 import numpy as np
 
 from swarm.domain.feasibility import Feasibility
-from swarm.domain.geometry import own_share
+from swarm.domain.geometry import own_share, union_area
 from swarm.domain.optimizer import Optimizer, make_optimizer
 from swarm.domain.scenario import Mission
 from transport.messages import RobotState
 
-__all__ = ["DistributedPlanner", "NeighbourFeasibility", "PER_ROBOT_DEFAULT", "per_robot_algorithm", "neighbours_within", "used_of"]
+__all__ = ["DistributedPlanner", "NeighbourFeasibility", "PER_ROBOT_DEFAULT", "RESTATE_MAX", "per_robot_algorithm", "neighbours_within", "used_of"]
 
 PER_ROBOT_DEFAULT = "cao"  # what a robot runs when the scenario names a team-level controller
 _TEAM_LEVEL = frozenset({"explore"})  # controllers that plan the team on one shared map: no per-robot form
@@ -82,6 +82,10 @@ class NeighbourFeasibility(Feasibility):
         return ok
 
 
+#: Most neighbours a robot re-measures its CAO window against (see DistributedPlanner._restate).
+RESTATE_MAX = 8
+
+
 class DistributedPlanner:
     """One robot's step logic in a distributed run (see the module docstring).
 
@@ -97,6 +101,8 @@ class DistributedPlanner:
         self.mission = dataclasses.replace(mission, robots=tuple(own))
         self.lag = lag
         self.optimizer: Optimizer = make_optimizer(self.mission)
+        # This robot's own states in the optimizer's window: what it saw from where.
+        self._seen: list[RobotState] = []
 
     def margin(self, step: int, neighbour_step: int) -> float:
         """How far a neighbour whose state is of ``neighbour_step`` may drive before our move of ``step`` ends, metres."""
@@ -113,7 +119,43 @@ class DistributedPlanner:
         keep = np.array([self.mission.separation + self.margin(step, n.step) for n in used], dtype=float)
         feasible = NeighbourFeasibility(own.polygon, self.mission, others, keep)
         self.optimizer.observe(step, x, J)
+        self._restate(own, used)
         return feasible.limit(x, self.optimizer.propose(step, x, feasible))[0], J
+
+    def _restate(self, own: RobotState, used: list[RobotState]) -> None:
+        """Measure the optimizer's window again against the neighbours as they are now.
+
+        A robot's share depends on where its neighbours are, and they move: the
+        shares it measured along its last L + T_h steps were of other
+        configurations of the team, and a fit across them learns the neighbours'
+        moves as if they were its own. Its own past polygons, measured anew
+        against the neighbours' current polygons, are samples of the one function
+        it is climbing now (block-coordinate ascent). Only CAO keeps such a window
+        (``Js``, aligned with its positions ``xs``). It costs L + T_h unions of the
+        neighbourhood a step, so a robot with more than ``RESTATE_MAX`` neighbours
+        reaching its window keeps the shares as measured (16 clustered robots took
+        23 ms a robot step with it).
+        """
+        Js = getattr(self.optimizer, "Js", None)  # CAO's window of measured J, newest last
+        if not isinstance(Js, list):
+            return
+        self._seen.append(own)
+        del self._seen[: -len(Js)]
+        past = self._seen[:-1]
+        if not past:
+            return
+        # The neighbours that reach any of these polygons, and their union, once for all.
+        lo = np.min([s.polygon.min(axis=0) for s in past if len(s.polygon)] or [np.zeros(2)], axis=0)
+        hi = np.max([s.polygon.max(axis=0) for s in past if len(s.polygon)] or [np.zeros(2)], axis=0)
+        near = [n for n in used if len(n.polygon) >= 3 and np.all(n.polygon.max(axis=0) >= lo) and np.all(n.polygon.min(axis=0) <= hi)]
+        if len(near) > RESTATE_MAX:
+            return  # too dear: the measured shares stand
+        polys, poses = [n.polygon for n in near], [n.pose for n in near]
+        covered = union_area(polys, poses)
+        area = self.mission.free_area
+        Js[len(Js) - len(self._seen) : -1] = [
+            max(union_area([s.polygon, *polys], [s.pose, *poses]) - covered, 0.0) / area if len(s.polygon) >= 3 else 0.0 for s in past
+        ]
 
 
 def used_of(neighbours: Mapping[str, RobotState]) -> tuple[tuple[str, int], ...]:
