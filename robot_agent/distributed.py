@@ -82,7 +82,7 @@ class NeighbourFeasibility(Feasibility):
         return ok
 
 
-#: Most neighbours a robot re-measures its CAO window against (see DistributedPlanner._restate).
+#: Largest team whose robots re-measure their CAO window (see DistributedPlanner._restate).
 RESTATE_MAX = 8
 
 
@@ -98,6 +98,7 @@ class DistributedPlanner:
         if not own:
             raise ValueError(f"robot {robot_id!r} is not in the team")
         self.robot_id = robot_id
+        self.team = len(mission.robots)
         self.mission = dataclasses.replace(mission, robots=tuple(own))
         self.lag = lag
         self.optimizer: Optimizer = make_optimizer(self.mission)
@@ -132,12 +133,12 @@ class DistributedPlanner:
         against the neighbours' current polygons, are samples of the one function
         it is climbing now (block-coordinate ascent). Only CAO keeps such a window
         (``Js``, aligned with its positions ``xs``). It costs L + T_h unions of the
-        neighbourhood a step, so a robot with more than ``RESTATE_MAX`` neighbours
-        reaching its window keeps the shares as measured (16 clustered robots took
-        23 ms a robot step with it).
+        neighbourhood a step, so in a team of more than ``RESTATE_MAX`` robots the
+        shares stand as measured (16 clustered robots took 23 ms a robot step with
+        it, and a 64-robot simulation of 500 steps 26 minutes).
         """
         Js = getattr(self.optimizer, "Js", None)  # CAO's window of measured J, newest last
-        if not isinstance(Js, list):
+        if not isinstance(Js, list) or self.team > RESTATE_MAX:
             return
         self._seen.append(own)
         del self._seen[: -len(Js)]
@@ -148,8 +149,6 @@ class DistributedPlanner:
         lo = np.min([s.polygon.min(axis=0) for s in past if len(s.polygon)] or [np.zeros(2)], axis=0)
         hi = np.max([s.polygon.max(axis=0) for s in past if len(s.polygon)] or [np.zeros(2)], axis=0)
         near = [n for n in used if len(n.polygon) >= 3 and np.all(n.polygon.max(axis=0) >= lo) and np.all(n.polygon.min(axis=0) <= hi)]
-        if len(near) > RESTATE_MAX:
-            return  # too dear: the measured shares stand
         polys, poses = [n.polygon for n in near], [n.pose for n in near]
         covered = union_area(polys, poses)
         area = self.mission.free_area
