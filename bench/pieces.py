@@ -136,6 +136,9 @@ def coordinator_vs_team(teams: Sequence[int] = (5, 16, 32, 64), *, repeat: int =
         world, mission = sc.world(), sc.mission()
         x = free_positions(world, m, seed=m, clearance=0.5)
         polys = [visibility_polygon(world, p, r) for p, r in zip(x, sc.ranges)]
+        # The same team packed at its start (a 1.2 m grid in a corner): every polygon meets
+        # every other, and dozens of robots see the same walls.
+        packed = [visibility_polygon(world, p, r) for p, r in zip(sc.starts, sc.ranges)]
         feas = Feasibility.for_mission(polys, mission)
         cao, k = _primed_cao(mission, x)
         rng = np.random.default_rng(m)
@@ -151,6 +154,8 @@ def coordinator_vs_team(teams: Sequence[int] = (5, 16, 32, 64), *, repeat: int =
                 "robots": m,
                 "union_ms": time_call(lambda: coverage(polys, mission.free_area, x), repeat=repeat),
                 "union_shapely_ms": time_call(lambda: shapely.union_all([Polygon(p) for p in polys]).area / mission.free_area, repeat=repeat),
+                "union_packed_ms": time_call(lambda: coverage(packed, mission.free_area, sc.starts), repeat=repeat),
+                "union_packed_shapely_ms": time_call(lambda: shapely.union_all([Polygon(p) for p in packed]).area / mission.free_area, repeat=repeat),
                 "feasibility_ms": time_call(lambda: Feasibility.for_mission(polys, mission)(candidates), repeat=repeat),
                 "cao_step_ms": time_call(cao_step, repeat=repeat),
                 "polygon_vertices_mean": float(np.mean([len(p) for p in polys])),

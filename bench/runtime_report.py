@@ -295,15 +295,20 @@ def pieces_lines(p: dict[str, Any]) -> list[str]:
         "",
         "Coordinator pieces vs team size M, ms (scattered scenario, robots spread at random, L = 21, N = 30; feasibility is building "
         "the check from the M polygons and judging N candidates; J union is `coverage` as the coordinator calls it (the compiled kernel), "
-        "shapely's `union_all` of the same polygons beside it; the goal for the union and feasibility at M = 64 is 2 ms):",
+        "shapely's `union_all` of the same polygons beside it, and both again for the team packed at its start (a 1.2 m grid in a corner: "
+        "every polygon meets every other); the goal for the union and feasibility at M = 64 is 2 ms):",
         "",
-        "| M | J union | shapely union | feasibility | CAO observe + propose | vertices per polygon |",
-        "|---:|---:|---:|---:|---:|---:|",
+        "| M | J union | shapely union | J union, packed | shapely, packed | feasibility | CAO observe + propose | vertices per polygon |",
+        "|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
+
+    def ms(r: dict[str, Any], key: str) -> str:
+        return f"{r[key]:.2f}" if key in r else "-"
+
     for r in p["coordinator"]:
-        shapely_ms = f"{r['union_shapely_ms']:.2f}" if "union_shapely_ms" in r else "-"
         lines.append(
-            f"| {r['robots']} | {r['union_ms']:.2f} | {shapely_ms} | {r['feasibility_ms']:.2f} | {r['cao_step_ms']:.2f} | {r['polygon_vertices_mean']:.0f} |"
+            f"| {r['robots']} | {r['union_ms']:.2f} | {ms(r, 'union_shapely_ms')} | {ms(r, 'union_packed_ms')} | {ms(r, 'union_packed_shapely_ms')} "
+            f"| {r['feasibility_ms']:.2f} | {r['cao_step_ms']:.2f} | {r['polygon_vertices_mean']:.0f} |"
         )
     lines += ["", "CAO step vs regressor terms L (window L + T_h), ms:", "", "| L | M | window | CAO step | least-squares fit |", "|---:|---:|---:|---:|---:|"]
     for r in p["cao_terms"]:

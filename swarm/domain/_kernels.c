@@ -626,6 +626,9 @@ typedef struct {
     Py_ssize_t *cell_start, *cell_edges, *cand_start, *cand, *near;
     int *cell_poly;  /* the ring of each edge in cell_edges */
     int *cell_owner; /* the one ring whose edges a cell holds; -1 if several */
+    Py_ssize_t *met;   /* per edge: 1 + the edge whose breakpoints last looked at it */
+    Py_ssize_t *along; /* per ring: the piece (a count) for which an overlap with it holds */
+    Py_ssize_t piece;
     int nx, ny;
     double h, cx0, cy0;
 } Union;
@@ -735,51 +738,85 @@ static int ring_inside(Union *u, Py_ssize_t j, double x, double y) {
  * inside it: its index, -1 if none, -2 out of memory. Where the edge runs along
  * ring j's boundary (an overlap), the rule decides instead of a point test. */
 static Py_ssize_t covered_at(Union *u, Py_ssize_t nn, int i, double x, double y, double t, const Overlap *ov, Py_ssize_t nov, Py_ssize_t hint) {
+    Py_ssize_t piece = ++u->piece;
+    for (Py_ssize_t o = 0; o < nov; o++) { /* the overlaps that hold here, once for all rings */
+        if (ov[o].lo <= t && t <= ov[o].hi) {
+            if (ov[o].same && ov[o].poly < i) return ov[o].poly;
+            u->along[ov[o].poly] = piece;
+        }
+    }
     for (Py_ssize_t a = -1; a < nn; a++) { /* the hint first: the ring that covered the last piece */
         if (a == -1 && (hint < 0 || hint == i)) continue;
         Py_ssize_t j = a == -1 ? hint : u->near[a];
         if (a >= 0 && j == hint) continue;
-        int along = 0, by_rule = 0;
-        for (Py_ssize_t o = 0; o < nov; o++) {
-            if (ov[o].poly == j && ov[o].lo <= t && t <= ov[o].hi) {
-                along = 1;
-                if (ov[o].same && j < i) by_rule = 1;
-            }
-        }
-        if (by_rule) return j;
-        if (!along) {
-            int in = ring_inside(u, j, x, y);
-            if (in < 0) return -2;
-            if (in) return j;
-        }
+        if (u->along[j] == piece) continue;
+        int in = ring_inside(u, j, x, y);
+        if (in < 0) return -2;
+        if (in) return j;
     }
     return -1;
 }
 
+/* Is cell (ix, iy) one that edge e was put in? A long edge (its box spans more than 4
+ * cells) is put only in the cells whose centre is within h of its line: ``reach`` is
+ * (UNION_EPS + h) times its length. Every edge that crosses e, or runs within
+ * UNION_EPS of it, shares one of those cells with it. */
+static inline int on_line(const Union *u, const UEdge *e, int ix, int iy, double reach) {
+    double mx = u->cx0 + (ix + 0.5) * u->h, my = u->cy0 + (iy + 0.5) * u->h;
+    return fabs((e->bx - e->ax) * (my - e->ay) - (e->by - e->ay) * (mx - e->ax)) <= reach;
+}
+
+/* The reach of edge k for on_line, or -1.0 if it is short and is in every cell of its box. */
+static inline double reach_of(const Union *u, const UEdge *e, const Cells *r) {
+    if ((r->ix1 - r->ix0 + 1) * (r->iy1 - r->iy0 + 1) <= 4) return -1.0;
+    double dx = e->bx - e->ax, dy = e->by - e->ay;
+    return (UNION_EPS + u->h) * sqrt(dx * dx + dy * dy);
+}
+
+/* Does cell c hold an edge that keeps a path (or an edge) of ring i with box b from
+ * being taken whole: carried 0, any other ring's edge; carried 1, an edge of ring by
+ * whose box meets b? */
+static inline int cell_blocks(const Union *u, const Box *ebox, Py_ssize_t c, int i, int carried, Py_ssize_t by, const Box *b) {
+    if (carried == 0) return u->cell_owner[c] != i && u->cell_owner[c] != -2;
+    for (Py_ssize_t q = u->cell_start[c]; q < u->cell_start[c + 1]; q++) {
+        if (u->cell_poly[q] != by) continue;
+        const Box *fb = &ebox[u->cell_edges[q]];
+        if (!(fb->x0 > b->x1 || fb->x1 < b->x0 || fb->y0 > b->y1 || fb->y1 < b->y0)) return 1;
+    }
+    return 0;
+}
+
 /* Can edges k0..k1-1 of ring i (a path) be taken whole, without looking at each?
  * carried 0 (the path starts uncovered): if no other ring has an edge in the cells
- * around it; carried 1 (it starts inside ring by): if none of by's edges comes near. */
+ * around it; carried 1 (it starts inside ring by): if none of by's edges comes near.
+ * A path of short edges is looked at through the cells of its box; one with a long
+ * edge, edge by edge through the cells each is in (on_line): a long edge's box may
+ * hold most of the rings. */
 static int path_clear(const Union *u, const Box *ebox, const Cells *ecell, Py_ssize_t k0, Py_ssize_t k1, int i, int carried, Py_ssize_t by) {
     Box b = ebox[k0];
     Cells r = ecell[k0];
-    for (Py_ssize_t k = k0 + 1; k < k1; k++) {
+    int long_edge = 0;
+    for (Py_ssize_t k = k0; k < k1; k++) {
         b.x0 = MIN2(b.x0, ebox[k].x0), b.y0 = MIN2(b.y0, ebox[k].y0), b.x1 = MAX2(b.x1, ebox[k].x1), b.y1 = MAX2(b.y1, ebox[k].y1);
         r.ix0 = MIN2(r.ix0, ecell[k].ix0), r.iy0 = MIN2(r.iy0, ecell[k].iy0), r.ix1 = MAX2(r.ix1, ecell[k].ix1), r.iy1 = MAX2(r.iy1, ecell[k].iy1);
+        long_edge |= reach_of(u, &u->ue[k], &ecell[k]) >= 0.0;
     }
-    b.x0 -= UNION_EPS, b.y0 -= UNION_EPS, b.x1 += UNION_EPS, b.y1 += UNION_EPS;
-    for (int iy = r.iy0; iy <= r.iy1; iy++) {
-        for (int ix = r.ix0; ix <= r.ix1; ix++) {
-            Py_ssize_t c = (Py_ssize_t)iy * u->nx + ix;
-            if (carried == 0) {
-                if (u->cell_owner[c] != i && u->cell_owner[c] != -2) return 0;
-                continue;
-            }
-            for (Py_ssize_t q = u->cell_start[c]; q < u->cell_start[c + 1]; q++) {
-                if (u->cell_poly[q] != by) continue;
-                const Box *fb = &ebox[u->cell_edges[q]];
-                if (!(fb->x0 > b.x1 || fb->x1 < b.x0 || fb->y0 > b.y1 || fb->y1 < b.y0)) return 0;
-            }
-        }
+    if (!long_edge) {
+        b.x0 -= UNION_EPS, b.y0 -= UNION_EPS, b.x1 += UNION_EPS, b.y1 += UNION_EPS;
+        for (int iy = r.iy0; iy <= r.iy1; iy++)
+            for (int ix = r.ix0; ix <= r.ix1; ix++)
+                if (cell_blocks(u, ebox, (Py_ssize_t)iy * u->nx + ix, i, carried, by, &b)) return 0;
+        return 1;
+    }
+    for (Py_ssize_t k = k0; k < k1; k++) {
+        const UEdge *e = &u->ue[k];
+        const Cells *rk = &ecell[k];
+        double reach = reach_of(u, e, rk);
+        Box bk = ebox[k];
+        bk.x0 -= UNION_EPS, bk.y0 -= UNION_EPS, bk.x1 += UNION_EPS, bk.y1 += UNION_EPS;
+        for (int iy = rk->iy0; iy <= rk->iy1; iy++)
+            for (int ix = rk->ix0; ix <= rk->ix1; ix++)
+                if ((reach < 0.0 || on_line(u, e, ix, iy, reach)) && cell_blocks(u, ebox, (Py_ssize_t)iy * u->nx + ix, i, carried, by, &bk)) return 0;
     }
     return 1;
 }
@@ -936,14 +973,10 @@ static double union_area_of(const double *v, const long long *off, Py_ssize_t M,
                 ecell[k] = (Cells){ix0, ix1, iy0, iy1};
             }
             int ix0 = ecell[k].ix0, ix1 = ecell[k].ix1, iy0 = ecell[k].iy0, iy1 = ecell[k].iy1;
-            int many = (ix1 - ix0 + 1) * (iy1 - iy0 + 1) > 4;
-            double dx = e->bx - e->ax, dy = e->by - e->ay, reach = many ? (UNION_EPS + h) * sqrt(dx * dx + dy * dy) : 0.0;
+            double reach = reach_of(&u, e, &ecell[k]);
             for (int iy = iy0; iy <= iy1; iy++) {
                 for (int ix = ix0; ix <= ix1; ix++) {
-                    if (many) {
-                        double mx = u.cx0 + (ix + 0.5) * h, my = u.cy0 + (iy + 0.5) * h;
-                        if (fabs(dx * (my - e->ay) - dy * (mx - e->ax)) > reach) continue;
-                    }
+                    if (reach >= 0.0 && !on_line(&u, e, ix, iy, reach)) continue;
                     Py_ssize_t c = (Py_ssize_t)iy * u.nx + ix;
                     if (pass == 0) {
                         u.cell_start[c + 1]++;
@@ -960,7 +993,9 @@ static double union_area_of(const double *v, const long long *off, Py_ssize_t M,
     /* For each ring, the other rings whose boxes meet its box. */
     u.cand_start = pool_alloc(((size_t)M + 1) * sizeof(Py_ssize_t), 1);
     u.near = pool_alloc((size_t)MAX2(M, 1) * sizeof(Py_ssize_t), 0);
-    if (!u.cand_start || !u.near) goto done;
+    u.along = pool_alloc((size_t)MAX2(M, 1) * sizeof(Py_ssize_t), 1);
+    u.met = pool_alloc((size_t)E * sizeof(Py_ssize_t), 1);
+    if (!u.cand_start || !u.near || !u.along || !u.met) goto done;
     for (Py_ssize_t i = 0; i < M; i++) {
         u.cand_start[i + 1] = u.cand_start[i];
         if (u.up[i].e1 == u.up[i].e0) continue;
@@ -997,9 +1032,12 @@ static double union_area_of(const double *v, const long long *off, Py_ssize_t M,
         double dx = e->bx - e->ax, dy = e->by - e->ay, cross = e->ax * e->by - e->bx * e->ay;
         double ex0 = ebox[k].x0 - UNION_EPS, ey0 = ebox[k].y0 - UNION_EPS, ex1 = ebox[k].x1 + UNION_EPS, ey1 = ebox[k].y1 + UNION_EPS;
         int ix0 = ecell[k].ix0, ix1 = ecell[k].ix1, iy0 = ecell[k].iy0, iy1 = ecell[k].iy1;
+        double reach = reach_of(&u, e, &ecell[k]); /* only the cells the edge is in are looked at */
+#define OFF_LINE(ix, iy) (reach >= 0.0 && !on_line(&u, e, ix, iy, reach))
         int quiet = pi->star;
         for (int iy = iy0; iy <= iy1 && quiet; iy++) {
             for (int ix = ix0; ix <= ix1 && quiet; ix++) {
+                if (OFF_LINE(ix, iy)) continue;
                 int owner = u.cell_owner[(Py_ssize_t)iy * u.nx + ix];
                 quiet = owner == i || owner == -2;
             }
@@ -1015,6 +1053,7 @@ static double union_area_of(const double *v, const long long *off, Py_ssize_t M,
             int clear = 1;
             for (int iy = iy0; iy <= iy1 && clear; iy++) {
                 for (int ix = ix0; ix <= ix1 && clear; ix++) {
+                    if (OFF_LINE(ix, iy)) continue;
                     Py_ssize_t c = (Py_ssize_t)iy * u.nx + ix;
                     for (Py_ssize_t q = u.cell_start[c]; q < u.cell_start[c + 1]; q++) {
                         if (u.cell_poly[q] != by) continue;
@@ -1055,10 +1094,12 @@ static double union_area_of(const double *v, const long long *off, Py_ssize_t M,
         Py_ssize_t prev = k == pi->e0 ? pi->e1 - 1 : k - 1, next = k + 1 == pi->e1 ? pi->e0 : k + 1;
         for (int iy = iy0; iy <= iy1; iy++) {
             for (int ix = ix0; ix <= ix1; ix++) {
+                if (OFF_LINE(ix, iy)) continue;
                 Py_ssize_t c = (Py_ssize_t)iy * u.nx + ix;
                 for (Py_ssize_t q = u.cell_start[c]; q < u.cell_start[c + 1]; q++) {
-                    /* An edge met in two cells is handled twice, which changes nothing. */
                     Py_ssize_t fk = u.cell_edges[q];
+                    if (u.met[fk] == k + 1) continue; /* met in another cell already */
+                    u.met[fk] = k + 1;
                     const Box *fb = &ebox[fk];
                     if (fb->x0 > ex1 || fb->x1 < ex0 || fb->y0 > ey1 || fb->y1 < ey0) continue;
                     const UEdge *f = &ue[fk];
@@ -1107,11 +1148,15 @@ static double union_area_of(const double *v, const long long *off, Py_ssize_t M,
             if (near_end) carried = -1;
             continue;
         }
-        for (Py_ssize_t q = 1; q < nts; q++) { /* a few breakpoints: insertion sort */
-            double t = ts[q];
-            Py_ssize_t r = q;
-            for (; r > 0 && ts[r - 1] > t; r--) ts[r] = ts[r - 1];
-            ts[r] = t;
+        if (nts > 32) { /* many robots see the same wall: many breakpoints */
+            qsort(ts, (size_t)nts, sizeof(double), cmp_double);
+        } else {
+            for (Py_ssize_t q = 1; q < nts; q++) { /* a few breakpoints: insertion sort */
+                double t = ts[q];
+                Py_ssize_t r = q;
+                for (; r > 0 && ts[r - 1] > t; r--) ts[r] = ts[r - 1];
+                ts[r] = t;
+            }
         }
         double uncovered = 0.0;
         Py_ssize_t hint = by;
@@ -1129,6 +1174,7 @@ static double union_area_of(const double *v, const long long *off, Py_ssize_t M,
         area2 += uncovered * cross;
     }
 #undef CELL_RANGE
+#undef OFF_LINE
     result = 0.5 * area2;
 done:
     free(u.cand);

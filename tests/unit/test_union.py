@@ -20,7 +20,7 @@ from shapely.geometry import Polygon
 
 from swarm.domain._kernels import union_area as kernel_union_area
 from swarm.domain.geometry import union_area, visibility_polygon
-from swarm.domain.scenario import builtin_names, load_scenario
+from swarm.domain.scenario import builtin_names, load_scenario, parse_scenario
 
 REL = 1e-12
 
@@ -194,3 +194,21 @@ def test_own_share_is_the_part_no_other_polygon_covers() -> None:
         assert own_share(polys[0], polys[1:]) == pytest.approx(want, rel=1e-9, abs=1e-9)
         assert own_share(polys[0], polys[1:], centres[0], centres[1:]) == pytest.approx(want, rel=1e-9, abs=1e-9)
     assert own_share(polys[0], [polys[0]]) == 0.0  # covered whole: never a rounding below zero
+
+
+def test_a_packed_team_seeing_the_same_walls() -> None:
+    """64 robots on a 1.2 m grid in a corner, range 6 m: every polygon meets every other,
+    and the walls and box sides near the corner are seen by dozens of robots at once
+    (collinear edges of many rings on the same wall, the case that once made the
+    kernel 20 times slower than shapely)."""
+    boxes = [(11.0, 2.0, 3.0, 1.5), (3.0, 11.5, 2.0, 2.0), (12.5, 12.0, 4.0, 1.0)]
+    toml = ["[environment]", "boundary = [[0,0],[30,0],[30,30],[0,30]]", "obstacles = ["]
+    toml += [f"  [[{x},{y}],[{x + w},{y}],[{x + w},{y + h}],[{x},{y + h}]]," for x, y, w, h in boxes]
+    toml.append("]")
+    for i in range(64):
+        toml += ["[[robots]]", f"start = [{1.0 + 1.2 * (i % 8):.2f}, {1.0 + 1.2 * (i // 8):.2f}]", "range = 6.0"]
+    sc = parse_scenario("\n".join(toml) + "\n", source="packed", default_name="packed")
+    world = sc.world()
+    polys = [visibility_polygon(world, p, 6.0) for p in sc.starts]
+    agree(polys, sc.starts)
+    agree(polys[::3], sc.starts[::3])
