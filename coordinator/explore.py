@@ -8,16 +8,20 @@ mission's bounding box:
 * a cell is *seen* once its centre has fallen inside some P_i;
 * a cell is *wall* once a wall edge of some P_i crossed it. The boundary of a
   range-limited visibility polygon has three kinds of edge: arcs of the range
-  circle (both ends at distance ~ r_i from x_i), shadow edges (collinear with
-  x_i: the view continues behind them) and walls (everything else). Only walls
-  are evidence of an obstacle; range and pose noise move vertices radially
-  about the robot, so shadow edges stay radial and the test is exact.
+  circle (both ends at distance ~ r_i from x_i, and short: the sensor samples
+  the arc 1 degree apart, so an edge spanning more than 3 degrees seen from x_i
+  is a wall near the range limit), shadow edges (collinear with x_i: the view
+  continues behind them) and walls (everything else). Only walls are evidence
+  of an obstacle; range and pose noise move vertices radially about the robot,
+  so shadow edges stay radial, angles do not change, and the tests are exact.
 
 Everything else is *unknown*. The planner values cell c at v_c = 1 if seen,
 1/2 if wall (a wall cell is partly free), w if unknown and *live*, 0 otherwise.
-A live unknown cell is connected to seen free space through non-wall cells and
-not *dead* (dead: the learned map says a robot sees it from where it stands,
-within r_i - 2h, yet its polygon did not cover it). The optimism weight is
+A live unknown cell is connected to seen free space through non-wall cells,
+through no gap narrower than 3 cells (a corner of the walls not yet seen is no
+door), and not *dead* (dead: the learned map says a robot sees it from where it
+stood at some step, within r_i - 2h, yet its polygon did not cover it). The
+optimism weight is
 
     w = 1                                   while A - area(seen) > 1% of A,
     w = clip((A - area(seen)) / area(live), 0, 1)   after that,
@@ -28,7 +32,7 @@ unknown cells left are mostly obstacle, and lose their value.
 
 Planning (at the first step, then every ``replan`` = 8 steps if the map grew by
 more than 0.2% of A, every 32 steps on any change, once when every robot has
-arrived, and every 16 steps while nothing changes):
+arrived, and every 16 steps while nothing changes, every 8 during the sweep):
 
 1. Traversable cells: seen, at least radius + margin (0.1 m + 3 pose-noise
    std) from *solid* cells and at least radius from unknown cells, connected
@@ -51,8 +55,8 @@ arrived, and every 16 steps while nothing changes):
    it 0.5% of A that nobody has seen. The sweep ends when less than 1% of A is
    unseen or less than 3% of A is live, when it saw less than 2% of A more
    in 24 steps, when no robot has a stand point worth going to, once (from
-   10% of the mission on) the team could not reach the placement the learned
-   map gives now (greedy, below) before 44% of the mission (``sweep_arrive``),
+   10% of the mission on) the team could not reach the placement on what it
+   has seen (greedy, below) before 44% of the mission (``sweep_arrive``),
    or at 30% of the mission (``sweep_budget``), whichever comes first. There is no
    refinement during the sweep. Placement (below) takes over from there,
    frontier exploration (5.) included for what is left.
@@ -135,7 +139,8 @@ from swarm.domain.scenario import Mission
 __all__ = ["Explorer", "LearnedMap"]
 
 _SHADOW_SIN = 1e-6  # |sin| of the angle between an edge and the ray to its end below which it is a shadow edge
-_ARC_SLACK = 0.25  # an edge whose ends are both within this of r_i (metres) is part of the range arc
+_ARC_SLACK = 0.25  # an edge whose ends are both within this of r_i (metres) ...
+_ARC_SPAN = math.radians(3.0)  # ... and which spans at most this angle seen from x_i is part of the range arc
 _OFF_GRID = 1e4  # metres: navigation value of a point the geodesic field does not reach
 _STALLED = 3  # steps without progress after which a robot counts as blocked
 _MAKE_WAY = 1.2  # metres: a robot parked this close to a blocked one moves away from it
@@ -223,7 +228,10 @@ class LearnedMap:
         length = np.hypot(seg[:, 0], seg[:, 1])
         cross = np.abs(ra[:, 0] * rb[:, 1] - ra[:, 1] * rb[:, 0])
         radial = cross <= _SHADOW_SIN * np.maximum(length, 1e-12) * np.maximum(np.maximum(da, db), 1e-12)
-        arc = (da >= r - _ARC_SLACK) & (db >= r - _ARC_SLACK)
+        # The sensor samples its range arc finely (1 degree apart, geometry.ARC_STEP); a wall
+        # near the range limit has both ends near r too, but spans a wider angle.
+        span = np.arctan2(cross, ra[:, 0] * rb[:, 0] + ra[:, 1] * rb[:, 1])
+        arc = (da >= r - _ARC_SLACK) & (db >= r - _ARC_SLACK) & (span <= _ARC_SPAN)
         walls = ~radial & ~arc & (length > 1e-9)
         if np.any(walls):
             n = np.maximum(2, np.ceil(length[walls] / (0.25 * self.h)).astype(int) + 1)
@@ -436,6 +444,7 @@ class Explorer:
         self._x = x
         for i, poly in enumerate(feasible.polygons):
             self.map.add(x[i], poly, float(self.ranges[i]))
+        self._mark_dead(x)
         for i, t in list(self._exploring.items()):
             # Reached, or given up on (twice the journey's time and 20 steps): not again.
             if np.hypot(*(x[i] - t)) <= 2.0 * self.max_step or step > self._explore_by[i]:
@@ -455,6 +464,17 @@ class Explorer:
             if trial is not None:
                 return trial
         return self._move(step, x, feasible)
+
+    def _mark_dead(self, x: np.ndarray) -> None:
+        """Unknown cells the learned map says a robot sees where it stands (within r_i - 2h) but
+        its polygon did not cover are not free, or not observable: dead. Every step, so a robot
+        passing a gap in the learned walls closes it."""
+        m = self.map
+        unknown = m.unknown()
+        for i, p in enumerate(x):
+            r = float(self.ranges[i])
+            mk = self._rays[r].masks(m, m.wall, p[None])[0].reshape(m.ny, m.nx)
+            self.dead |= mk & unknown & (np.hypot(m.xc[None, :] - p[0], m.yc[:, None] - p[1]) < r - 2.0 * m.h)
 
     # --- refinement on measured J ----------------------------------------------------------
 
@@ -525,7 +545,9 @@ class Explorer:
             # Nothing new seen: every 2 * replan steps, once the team has arrived, try one more
             # randomised placement (the search goes on while the team stands still).
             self._idle = self._arrived and since >= 2 * self.replan
-            return self._idle
+            # While sweeping, a team that sees nothing new must still find out that the sweep
+            # has stopped paying (a robot holding sees nothing new).
+            return self._idle or self._sweeping
         grown = (self._cells() - self._plan_cells) * self.map.h**2
         return grown > 0.002 * self.mission.free_area or since >= 4 * self.replan
 
@@ -550,20 +572,20 @@ class Explorer:
     def _values(self, x: np.ndarray, block: np.ndarray) -> np.ndarray:
         """(ny*nx,) planner value of each cell: 1 seen, w live unknown, 0 otherwise (see the docstring)."""
         m = self.map
-        # Unknown cells the learned map says a robot sees now but its polygon did not cover are
-        # not free (or not observable): dead.
-        for i, p in enumerate(x):
-            r = float(self.ranges[i])
-            mk = self._rays[r].masks(m, block, p[None])[0].reshape(m.ny, m.nx)
-            self.dead |= mk & m.unknown() & (np.hypot(m.xc[None, :] - p[0], m.yc[:, None] - p[1]) < r - 2.0 * m.h)
         free = m.seen & ~m.wall
         open_ = m.unknown() & ~self.dead
-        live = _shift_or(free, 1) & open_
-        while True:  # unknown cells connected to seen free space through non-wall cells
-            grown = _shift_or(live, 1) & open_
+        # Unknown cells connected to seen free space through non-wall cells, through gaps of
+        # at least 3 cells: a gap of one or two cells between wall cells (a corner of the
+        # learned walls not yet seen) is no door, and would make a whole unseen region
+        # outside the walls worth exploring.
+        passable = open_ & ~_shift_or(~open_ & ~free, 1)
+        live = _shift_or(free, 1) & passable
+        while True:
+            grown = _shift_or(live, 1) & passable
             if np.array_equal(grown, live):
                 break
             live = grown
+        live |= _shift_or(live, 1) & open_  # and the cells along the walls of what is live
         remaining = self.mission.free_area - m.seen_area
         live_area = float(np.count_nonzero(live)) * m.h * m.h
         if live_area <= 0.0:
@@ -576,6 +598,11 @@ class Explorer:
         self._live = live
         v = np.where(free, 1.0, np.where(live, w, np.where(m.wall, self.wall_value, 0.0)))
         return v.reshape(-1).astype(np.float32)
+
+    def _known(self) -> np.ndarray:
+        """(ny*nx,) value of each cell counting only what has been seen: 1 free, 1/2 wall."""
+        m = self.map
+        return np.where(m.seen & ~m.wall, 1.0, np.where(m.wall, self.wall_value, 0.0)).reshape(-1).astype(np.float32)
 
     def _cell_masks(self, r: float, block: np.ndarray, cells: np.ndarray) -> np.ndarray:
         """Masks of the lattice cells for range r, reusing those no new blocking cell could change."""
@@ -642,9 +669,10 @@ class Explorer:
             hop = float(np.hypot(m.yc[near[0]] - p[1], m.xc[near[1]] - p[0]))
             reach.append(_geodesic(trav, (int(near[0]), int(near[1]))) * m.h + hop)
         if self._sweeping and step >= 0.1 * self.horizon:
-            # Over once the journey to where the team would be placed now would end after
-            # ``sweep_arrive`` of the mission.
-            t = self._place(cand, masks, values, block, trav, separation + 0.05, [None])[0]
+            # Over once the journey to where the team would be placed now, on what it has
+            # seen, would end after ``sweep_arrive`` of the mission. (Counting unseen space
+            # would place robots at the far frontiers the sweep is still heading for.)
+            t = self._place(cand, masks, self._known(), block, trav, separation + 0.05, [None])[0]
             _, di = self._travel(x, t, reach, detour=False)
             if np.all(np.isfinite(di)) and step + float(np.max(di)) / self.max_step >= self.sweep_arrive * self.horizon:
                 self._sweeping = False
@@ -679,7 +707,7 @@ class Explorer:
         placements = self._place(cand, masks, values, block, trav, sep, starts, rng, restarts)
         # Choose between the new plan, the current targets and the best configuration measured
         # by the coverage they give summed over the rest of the mission, travel included.
-        known = np.where(m.seen & ~m.wall, 1.0, np.where(m.wall, self.wall_value, 0.0)).reshape(-1).astype(np.float32)
+        known = self._known()
         left = max(1, self.horizon - step)
         now = self._score_of(x, list(range(len(x))), known, block)
 
