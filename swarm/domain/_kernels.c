@@ -1050,21 +1050,11 @@ static double union_area_of(const double *v, const long long *off, Py_ssize_t M,
         }
         if (carried == 1 && pi->star) {
             /* Inside ring `by` at its start: all of it is, if none of by's edges is near. */
+            const Box pad = {ex0, ey0, ex1, ey1};
             int clear = 1;
-            for (int iy = iy0; iy <= iy1 && clear; iy++) {
-                for (int ix = ix0; ix <= ix1 && clear; ix++) {
-                    if (OFF_LINE(ix, iy)) continue;
-                    Py_ssize_t c = (Py_ssize_t)iy * u.nx + ix;
-                    for (Py_ssize_t q = u.cell_start[c]; q < u.cell_start[c + 1]; q++) {
-                        if (u.cell_poly[q] != by) continue;
-                        const Box *fb = &ebox[u.cell_edges[q]];
-                        if (!(fb->x0 > ex1 || fb->x1 < ex0 || fb->y0 > ey1 || fb->y1 < ey0)) {
-                            clear = 0;
-                            break;
-                        }
-                    }
-                }
-            }
+            for (int iy = iy0; iy <= iy1 && clear; iy++)
+                for (int ix = ix0; ix <= ix1 && clear; ix++)
+                    clear = OFF_LINE(ix, iy) || !cell_blocks(&u, ebox, (Py_ssize_t)iy * u.nx + ix, i, 1, by, &pad);
             if (clear) continue;
         }
         Py_ssize_t nn = 0;
