@@ -569,7 +569,7 @@ class Explorer:
                 return reach
             reach = grown
 
-    def _values(self, x: np.ndarray, block: np.ndarray) -> np.ndarray:
+    def _values(self) -> np.ndarray:
         """(ny*nx,) planner value of each cell: 1 seen, w live unknown, 0 otherwise (see the docstring)."""
         m = self.map
         free = m.seen & ~m.wall
@@ -642,7 +642,7 @@ class Explorer:
         self._trav = trav
         block = m.wall
         self._invalidate(block)
-        values = self._values(x, block)
+        values = self._values()
         cells = np.argwhere(trav)  # (n, 2): iy, ix
         if len(cells) == 0:
             self.targets = x.copy() if self.targets is None else self.targets

@@ -146,7 +146,7 @@ def test_a_one_cell_gap_in_the_learned_walls_is_no_door() -> None:
         m.seen[:, left] = True
         wall_x = int(np.argmin(np.abs(m.xc - 5.0)))
         m.wall[m.yc < m.yc[-1] + 0.5 * m.h - gap, wall_x] = True
-        opt._values(np.array([[2.0, 2.0]]), m.wall)
+        opt._values()
         assert opt._live is not None
         behind = opt._live[:, wall_x + 3 :].any()
         assert behind == (gap > 0.5), gap
@@ -251,7 +251,7 @@ def _corridor(door: tuple[float, float]) -> tuple[Explorer, np.ndarray]:
 
 def _send(opt: Explorer, x: np.ndarray, step: int) -> dict[int, np.ndarray]:
     m = opt.map
-    opt._values(x, m.wall)
+    opt._values()
     trav = opt._traversable(x)
     reach = [explore._geodesic(trav, (int(iy), int(ix))) * m.h for iy, ix in zip(*m.cell(x)[:2])]
     return opt._explorers(x, trav, reach, opt.horizon - step, {0, 1})
@@ -281,7 +281,7 @@ def test_placement_restarts_never_lose_to_the_plain_greedy() -> None:
     m = opt.map
     x = opt._x
     trav = opt._traversable(x)
-    values = opt._values(x, m.wall)
+    values = opt._values()
     cells = np.argwhere(trav)[::7]
     cand = np.stack([m.xc[cells[:, 1]], m.yc[cells[:, 0]]], axis=1)
     masks = {r: opt._cell_masks(r, m.wall, cells) for r in opt._rays}
