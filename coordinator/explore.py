@@ -470,11 +470,13 @@ class Explorer:
         its polygon did not cover are not free, or not observable: dead. Every step, so a robot
         passing a gap in the learned walls closes it."""
         m = self.map
-        unknown = m.unknown()
+        unknown = m.unknown().reshape(-1)
+        dead = self.dead.reshape(-1)
         for i, p in enumerate(x):
             r = float(self.ranges[i])
-            mk = self._rays[r].masks(m, m.wall, p[None])[0].reshape(m.ny, m.nx)
-            self.dead |= mk & unknown & (np.hypot(m.xc[None, :] - p[0], m.yc[:, None] - p[1]) < r - 2.0 * m.h)
+            c = np.flatnonzero(self._rays[r].masks(m, m.wall, p[None])[0] & unknown)
+            iy, ix = np.divmod(c, m.nx)
+            dead[c[np.hypot(m.xc[ix] - p[0], m.yc[iy] - p[1]) < r - 2.0 * m.h]] = True
 
     # --- refinement on measured J ----------------------------------------------------------
 
