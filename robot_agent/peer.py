@@ -15,7 +15,11 @@ states it used, and moves. Rules of the wait:
 A neighbour whose liveliness token is gone is not waited for; one that is
 alive but silent for ``max_age`` seconds, or five of the team's step periods
 if that is longer (frozen, cut off), is aged out and not waited for until it
-is heard again. Either way the others go on.
+is heard again. Either way the others go on. A state newer than any heard
+before its token went counts as the token back: over a healed link Zenoh does
+not always announce again a token it withdrew (a robot cut off for 3 s once
+heard none of the others' tokens for the rest of the run, and went on alone
+beside them).
 """
 
 from __future__ import annotations
@@ -88,6 +92,7 @@ class PeerAgent:
         self._heard: dict[str, dict[int, RobotState]] = {}  # newest states per neighbour, by step
         self._heard_at: dict[str, float] = {}  # monotonic time of each neighbour's newest state
         self._alive: set[str] = set()
+        self._gone_at: dict[str, int] = {}  # newest step heard of a neighbour when its token went
         self._aged: set[str] = set()  # silent past max_age: not waited for until heard again
         self._periods: list[float] = []  # recent step periods with neighbours heard, seconds (the team's pace)
 
@@ -182,7 +187,13 @@ class PeerAgent:
             key, up = value
             parsed = keys.parse_alive(key)
             if parsed is not None and parsed[0] == "robot" and parsed[1] and parsed[1] != self.id:
-                (self._alive.add if up else self._alive.discard)(parsed[1])
+                who = parsed[1]
+                if up:
+                    self._alive.add(who)
+                    self._gone_at.pop(who, None)
+                else:
+                    self._alive.discard(who)
+                    self._gone_at[who] = max(self._heard.get(who, ()), default=-1)
             return
         key, payload = value
         rid = keys.parse_robot_state(key)
@@ -204,6 +215,9 @@ class PeerAgent:
             self.drops["duplicate"] += 1
             return
         steps[st.step] = st
+        if rid in self._gone_at and st.step > self._gone_at[rid]:
+            self._alive.add(rid)  # heard after its token went: back, announced or not (module docstring)
+            del self._gone_at[rid]
         while len(steps) > _KEEP:
             del steps[min(steps)]
         self._heard_at[rid] = time.monotonic()

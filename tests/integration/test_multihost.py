@@ -17,6 +17,7 @@ is cut in two. Only addresses inside the namespaces made here are used.
 """
 
 import json
+import re
 import time
 from pathlib import Path
 
@@ -159,7 +160,7 @@ PARTITIONS = ["--zenoh-config", str(Path(__file__).resolve().parents[2] / "docs"
 
 
 def _decisions(path):
-    """robot id -> [(receive time ns, step)], from the recording, in receive order."""
+    """robot id -> [(receive time ns, step, decided at ns, robots whose states it used)], from the recording, in receive order."""
     from mcap.reader import make_reader
 
     from transport.messages import Decision
@@ -169,16 +170,34 @@ def _decisions(path):
         for _, channel, m in make_reader(f).iter_messages():
             if channel.topic.endswith("/decision"):
                 d = Decision.from_msgpack(m.data)
-                out.setdefault(d.robot_id, []).append((m.log_time, d.step))
+                out.setdefault(d.robot_id, []).append((m.log_time, d.step, d.t_ns, frozenset(r for r, _ in d.used)))
     return {rid: sorted(rows) for rid, rows in out.items()}
 
 
-@pytest.mark.xfail(
-    strict=False,
-    reason="known defect: under the whole suite's load a cut-off robot can stall for the whole 3 s cut "
-    "(two fresh-clone CI runs at 6a13c8c: r1 decided 2 steps); with a 5 s cut the connected side paused 3 s. "
-    "Passes alone; see the README's partition paragraph",
-)
+_SKIPPED = re.compile(r"skipped steps (\d+)-(\d+)")
+
+
+def _rejoined_at(path, rid, healed):
+    """The step robot rid had reached by itself when it heard the team again after ``healed``.
+
+    Its first decision made after the heal, or, if it found itself behind the
+    team, the step it skipped from (its ``stale`` event), whichever is lower.
+    Both come from the recording, which never has what it decided while cut
+    off; a robot that stalled during the cut would rejoin at the step it was cut
+    at. Receive times do not tell: decisions queued on the cut link reach the
+    recorder only after the heal (seen: r1's steps 40-62, made in the first
+    1.3 s of the cut, arrived 0.1 s after it).
+    """
+    log = parse_run(read_recording(path))
+    steps = [k for _, k, made, _ in _decisions(path)[rid] if made > healed]
+    for e in log.events:
+        if e.robot_id == rid and e.kind == "stale" and e.t_ns > healed:
+            m = _SKIPPED.search(e.detail)
+            assert m, e.detail
+            steps.append(int(m.group(1)))
+    return min(steps)
+
+
 def test_a_distributed_team_cut_in_two_keeps_deciding_on_both_sides(cli, hosts, certs, tmp_path):
     """Distributed robots, clients of a router (as ``swarm run --distributed``); host a cut off for 3 s.
 
@@ -219,7 +238,7 @@ def test_a_distributed_team_cut_in_two_keeps_deciding_on_both_sides(cli, hosts, 
     decisions = _decisions(out)
     for rid in ROBOTS["b"]:  # never cut off: decided all along, with short waits
         rows = decisions[rid]
-        during = [t for t, _ in rows if cut <= t <= healed]
+        during = [t for t, _, _, _ in rows if cut <= t <= healed]
         assert len(during) >= 20, (rid, len(during))
         times = [cut, *during, healed]
         gaps = [b - a for a, b in zip(times, times[1:])]
@@ -227,8 +246,11 @@ def test_a_distributed_team_cut_in_two_keeps_deciding_on_both_sides(cli, hosts, 
         assert rows[-1][1] >= ITERATIONS - 2  # to the end (the last step has nothing left to decide)
     for rid in ROBOTS["a"]:
         rows = decisions[rid]
-        before = max(k for t, k in rows if t < cut)
-        after = [k for t, k in rows if t > healed]
-        assert after, f"{rid} was not heard again"
-        assert after[0] >= before + 20, (rid, before, after[0])  # it went on deciding while cut off
-        assert after[-1] >= ITERATIONS - 50  # and was heard to the end of the run
+        before = max(k for _, k, made, _ in rows if made < cut)
+        assert _rejoined_at(out, rid, healed) >= before + 20, rid  # it went on deciding while cut off
+        assert [k for t, k, _, _ in rows if t > healed], f"{rid} was not heard again"
+        assert rows[-1][1] >= ITERATIONS - 50  # and was heard to the end of the run
+    team = {r for ids in ROBOTS.values() for r in ids}
+    for rid, rows in decisions.items():  # healed, everyone decides from everyone again (r2 once went on alone)
+        late = [used == team - {rid} for t, _, _, used in rows if healed + 3e9 < t < healed + 8e9]
+        assert len(late) >= 50 and sum(late) >= 0.8 * len(late), (rid, len(late), sum(late))

@@ -185,10 +185,13 @@ class _SplitHub:
     def endpoint(self, side: str | None) -> _SplitBus:
         return _SplitBus(self, side)
 
-    def cut(self, split: bool) -> None:
+    def cut(self, split: bool, *, announce: bool = True) -> None:
+        """Split or heal; ``announce=False`` heals without telling either side the other's tokens are back."""
         with self.lock:
             self.split = split
             watchers, tokens = list(self.watch), list(self.tokens.values())
+        if not split and not announce:
+            return
         for wside, expr, cb in watchers:
             for tside, key in tokens:
                 if wside is not None and tside is not None and wside != tside and key_matches(expr, key):
@@ -245,7 +248,13 @@ class _SplitBus:
         pass
 
 
-def test_a_partitioned_team_keeps_covering_on_both_sides_and_hears_itself_again_once_healed() -> None:
+@pytest.mark.parametrize("announce", [True, False], ids=["tokens-announced", "tokens-not-announced"])
+def test_a_partitioned_team_keeps_covering_on_both_sides_and_hears_itself_again_once_healed(announce: bool) -> None:
+    """Healed, everyone uses everyone again, also when the bus never says the other side's tokens are back.
+
+    Over real Zenoh a robot cut off for 3 s once heard none of the others'
+    tokens again after the heal, and went on alone beside them.
+    """
     import time
 
     sc = load_scenario("convex").replace(algorithm="cao", iterations=100_000, seed=4)
@@ -276,7 +285,7 @@ def test_a_partitioned_team_keeps_covering_on_both_sides_and_hears_itself_again_
     split_at = {r: a.steps_done for r, a in agents.items()}
     steps_at_least(max(split_at.values()) + 150)
     during = {r: a.core.motion.position().copy() for r, a in agents.items()}
-    hub.cut(False)
+    hub.cut(False, announce=announce)
     healed_at = max(a.steps_done for a in agents.values())
     steps_at_least(healed_at + 100)
     for a in agents.values():
