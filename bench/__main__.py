@@ -108,7 +108,11 @@ def _main(argv: list[str] | None) -> int:
         if args.quick:
             quality.run(**{**quality.QUICK, **chosen}, workers=args.workers, out=args.out or f"{LOCAL}/quick", command=command)
         else:
-            quality.run(**chosen, workers=args.workers, out=args.out or LOCAL, command=command)
+            try:
+                quality.load_known_best(quality.KNOWN_BEST)  # damaged: say so before an hour of runs
+            except ValueError as exc:
+                parser.error(str(exc))
+            quality.run(**chosen, workers=args.workers, out=args.out or LOCAL, command=command, known_best=quality.KNOWN_BEST)
     return 0
 
 

@@ -12,8 +12,12 @@ iteration of the loop (n = 1..K): its J is measured after n - 1 moves.
 The oracle (:mod:`bench.oracle`) knows the map. It runs after the on-line
 methods and also polishes the best final configuration any of them reached
 (noiseless or noisy), so no on-line method beats it: J / oracle <= 1 at the
-final step. Results go to JSON; the markdown and the figures are made from the
-JSON only.
+final step. It polishes the best configuration any earlier run of the
+benchmark found too (``bench/oracle_best.json``, seed 1; the on-line best is
+seed 0), and a better one found now is written back, so the oracle's J of an
+environment never goes down from one run to the next and J / oracle stays
+comparable across runs (it moved by up to 1.3% when each run searched alone).
+Results go to JSON; the markdown and the figures are made from the JSON only.
 """
 
 from __future__ import annotations
@@ -131,6 +135,23 @@ def checkpoints(iterations: int) -> list[int]:
     return sorted({max(1, iterations // 5), max(1, 2 * iterations // 5), max(1, 3 * iterations // 5), iterations})
 
 
+#: The best configuration the oracle has found so far per environment: {name: {"J", "positions"}}.
+KNOWN_BEST = Path(__file__).with_name("oracle_best.json")
+
+
+def load_known_best(path: Path) -> dict[str, Any]:
+    """The known-best file's entries, or none if it does not exist; a damaged file is an error naming it."""
+    if not path.exists():
+        return {}
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        raise ValueError(f"{path}: not a readable JSON file of known-best oracle configurations: {exc}") from None
+    if not isinstance(data, dict) or not all(isinstance(v, dict) and "positions" in v and "J" in v for v in data.values()):
+        raise ValueError(f"{path}: every entry must be an object with 'J' and 'positions'")
+    return data
+
+
 # --- the tasks (run in worker processes) ----------------------------------------------
 
 
@@ -200,9 +221,15 @@ def run(
     workers: int = 2,
     out: str | Path = "bench/results",
     command: str = "python -m bench quality",
+    known_best: str | Path | None = None,
 ) -> dict[str, Any]:
-    """Run every (environment, noise, method, seed), then the oracle; write quality.json, quality.md and figures."""
+    """Run every (environment, noise, method, seed), then the oracle; write quality.json, quality.md and figures.
+
+    known_best: a file of the best oracle configurations found before (:data:`KNOWN_BEST`),
+    polished as well and updated with any better one found; None: neither read nor written.
+    """
     t0 = time.perf_counter()
+    known = load_known_best(Path(known_best)) if known_best is not None else {}
     scenarios = list(scenarios or default_environments())
     for s in scenarios:
         family_of(s)  # an unknown name fails before any work
@@ -224,8 +251,14 @@ def run(
     for s in scenarios:
         finals = [done[("run", s, n, m, seed, iterations)] for n in noises for m in methods for seed in seeds]
         best = max(finals, key=lambda r: r["J_true"][-1])
-        oracle_jobs.append(("oracle", s, oracle_settings, [best["final_positions"]]))
+        seeds_of = [best["final_positions"]] + ([known[s]["positions"]] if s in known else [])
+        oracle_jobs.append(("oracle", s, oracle_settings, seeds_of))
     _execute(oracle_jobs, workers, record)
+    if known_best is not None:
+        better = {s: {"J": done[("oracle", s)]["J"], "positions": done[("oracle", s)]["positions"]} for s in scenarios if done[("oracle", s)]["J"] > known.get(s, {}).get("J", -1.0)}
+        if better:
+            Path(known_best).write_text(json.dumps({**known, **better}, indent=1) + "\n")
+            print(f"{known_best}: better oracle configurations for {', '.join(sorted(better))}", file=sys.stderr)
 
     marks = checkpoints(iterations)
     curve_steps = sorted({*range(CURVE_STRIDE, iterations + 1, CURVE_STRIDE), 1, iterations})
@@ -242,6 +275,7 @@ def run(
             "noise": {n: dataclasses.asdict(NOISE[n]) for n in noises},
             "methods": list(methods),
             "oracle": oracle_settings,
+            "known_best": known_best is not None,
         },
         "oracle": {s: done[("oracle", s)] for s in scenarios},
         "rows": [],
@@ -365,7 +399,7 @@ def markdown(results: dict[str, Any]) -> str:
     lines += [
         "",
         f"Oracle (offline, knows the map; restarts {st['oracle'].get('restarts')}, lattice {st['oracle'].get('points')} points, "
-        "plus the best on-line final configuration, polished):",
+        + ("plus the best on-line final configuration (seed 0) and the best any earlier run found (seed 1), polished):" if st.get("known_best") else "plus the best on-line final configuration, polished):"),
         "",
         "| environment | robots | start J | oracle J | from | upper bound | oracle / bound | oracle s |",
         "|---|---:|---:|---:|---|---:|---:|---:|",

@@ -299,6 +299,25 @@ def test_run_writes_json_md_and_png_consistent_with_the_runs(tmp_path: Path) -> 
     assert all(v <= 1.0 for r in saved["rows"] for v in r["per_seed"]["J/oracle@12"])
 
 
+def test_the_oracle_polishes_the_best_known_configuration_and_keeps_a_better_one(tmp_path: Path) -> None:
+    stored = json.loads(quality.KNOWN_BEST.read_text())["convex"]
+    known = tmp_path / "known.json"
+    known.write_text(json.dumps({"convex": stored}))
+    small = dict(scenarios=["convex"], seeds=[1], iterations=6, noises=["noiseless"], methods=["baseline"], oracle_settings={"restarts": 1, "points": 40}, workers=1)
+    res = run(**small, out=tmp_path / "a", known_best=known)
+    o = res["oracle"]["convex"]
+    assert o["J"] >= stored["J"] and o["source"].startswith("seed 1")  # the weak search alone finds less (below)
+    assert json.loads(known.read_text())["convex"]["J"] == max(o["J"], stored["J"])
+    alone = run(**small, out=tmp_path / "b")["oracle"]["convex"]
+    assert alone["J"] < stored["J"]
+    fresh = tmp_path / "fresh.json"  # none yet: the file is made from this run's oracle
+    run(**small, out=tmp_path / "c", known_best=fresh)
+    assert json.loads(fresh.read_text())["convex"]["J"] == alone["J"]
+    known.write_text("{not json")
+    with pytest.raises(ValueError, match="known.json"):
+        run(**small, out=tmp_path / "d", known_best=known)
+
+
 def test_quick_flag_runs_the_quick_preset(monkeypatch: pytest.MonkeyPatch) -> None:
     seen: dict[str, Any] = {}
     monkeypatch.setattr(quality, "run", lambda **kw: seen.update(kw))
@@ -309,4 +328,4 @@ def test_quick_flag_runs_the_quick_preset(monkeypatch: pytest.MonkeyPatch) -> No
     assert seen["command"] == "python -m bench quality --quick --workers 1"
     seen.clear()
     assert bench.__main__.main(["quality"]) == 0
-    assert seen == {"workers": 2, "out": "bench/results/local", "command": "python -m bench quality"}
+    assert seen == {"workers": 2, "out": "bench/results/local", "command": "python -m bench quality", "known_best": quality.KNOWN_BEST}
