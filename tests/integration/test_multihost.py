@@ -174,13 +174,13 @@ def _decisions(path):
     return {rid: sorted(rows) for rid, rows in out.items()}
 
 
-_SKIPPED = re.compile(r"skipped steps (\d+)-(\d+)")
+_SKIPPED = re.compile(r"skipped steps (\d+)-")
 
 
-def _rejoined_at(path, rid, healed):
+def _rejoined_at(rows, events, rid, healed):
     """The step robot rid had reached by itself when it heard the team again after ``healed``.
 
-    Its first decision made after the heal, or, if it found itself behind the
+    rows: its recorded decisions (``_decisions``); events: the run's events. Its first decision made after the heal, or, if it found itself behind the
     team, the step it skipped from (its ``stale`` event), whichever is lower.
     Both come from the recording, which never has what it decided while cut
     off; a robot that stalled during the cut would rejoin at the step it was cut
@@ -188,9 +188,8 @@ def _rejoined_at(path, rid, healed):
     recorder only after the heal (seen: r1's steps 40-62, made in the first
     1.3 s of the cut, arrived 0.1 s after it).
     """
-    log = parse_run(read_recording(path))
-    steps = [k for _, k, made, _ in _decisions(path)[rid] if made > healed]
-    for e in log.events:
+    steps = [k for _, k, made, _ in rows if made > healed]
+    for e in events:
         if e.robot_id == rid and e.kind == "stale" and e.t_ns > healed:
             m = _SKIPPED.search(e.detail)
             assert m, e.detail
@@ -236,6 +235,7 @@ def test_a_distributed_team_cut_in_two_keeps_deciding_on_both_sides(cli, hosts, 
     finally:
         c.reap()
     decisions = _decisions(out)
+    events = parse_run(read_recording(out)).events
     for rid in ROBOTS["b"]:  # never cut off: decided all along, with short waits
         rows = decisions[rid]
         during = [t for t, _, _, _ in rows if cut <= t <= healed]
@@ -247,7 +247,7 @@ def test_a_distributed_team_cut_in_two_keeps_deciding_on_both_sides(cli, hosts, 
     for rid in ROBOTS["a"]:
         rows = decisions[rid]
         before = max(k for _, k, made, _ in rows if made < cut)
-        assert _rejoined_at(out, rid, healed) >= before + 20, rid  # it went on deciding while cut off
+        assert _rejoined_at(rows, events, rid, healed) >= before + 20, rid  # it went on deciding while cut off
         assert [k for t, k, _, _ in rows if t > healed], f"{rid} was not heard again"
         assert rows[-1][1] >= ITERATIONS - 50  # and was heard to the end of the run
     team = {r for ids in ROBOTS.values() for r in ids}
