@@ -19,7 +19,11 @@ is heard again. Either way the others go on. A state newer than any heard
 before its token went counts as the token back: over a healed link Zenoh does
 not always announce again a token it withdrew (a robot cut off for 3 s once
 heard none of the others' tokens for the rest of the run, and went on alone
-beside them).
+beside them). A robot that hears no neighbour's state at all for a while
+(``listen_again`` seconds, or two age bounds if longer; again after each such
+silence while it lasts) declares its subscriptions again: over a healed client
+link Zenoh did not always restore them either (a robot once decided alone for
+the rest of the run, its own states still reaching the others).
 """
 
 from __future__ import annotations
@@ -36,7 +40,7 @@ from robot_agent.distributed import DistributedPlanner, used_of
 from swarm.domain.clock import Clock, SystemClock
 from swarm.domain.errors import ProtocolError
 from transport import keys
-from transport.bus import Bus
+from transport.bus import Bus, Closeable
 from transport.inbox import Drops, Inbox
 from transport.messages import Decision, Event, RobotState, Targets
 from transport.presence import wait_for_departure, wait_for_roles
@@ -47,6 +51,7 @@ MAX_AGE = 1.0  # seconds a live neighbour may stay silent before it is no longer
 _KEEP = 4  # states kept per neighbour (lockstep needs this step's; others may be a step ahead)
 _PACE_WINDOW = 50  # steps whose median period a robot alone keeps to
 _AGE_PERIODS = 5  # a silent neighbour is waited for at least this many of the team's step periods
+LISTEN_AGAIN = 2.0  # seconds with no neighbour heard before the subscriptions are declared again
 
 
 class PeerAgent:
@@ -68,6 +73,7 @@ class PeerAgent:
         startup_timeout: float = 60.0,
         join: bool = False,
         linger: float = 5.0,
+        listen_again: float = LISTEN_AGAIN,
         clock: Clock | None = None,
     ) -> None:
         self.core = core
@@ -84,6 +90,7 @@ class PeerAgent:
         self.startup_timeout = startup_timeout
         self.join = join
         self.linger = linger
+        self.listen_again = listen_again
         self.clock = clock or SystemClock()
         self.inbox = Inbox()
         self.drops = Drops()
@@ -95,6 +102,9 @@ class PeerAgent:
         self._gone_at: dict[str, int] = {}  # newest step heard of a neighbour when its token went
         self._aged: set[str] = set()  # silent past max_age: not waited for until heard again
         self._periods: list[float] = []  # recent step periods with neighbours heard, seconds (the team's pace)
+        self._subs: list[Closeable] = []
+        self._heard_any = time.monotonic()  # monotonic time of the newest state heard from any neighbour, or of the last listen
+        self._relistened = 0  # times the subscriptions were declared again in the present silence
 
     def _event(self, kind: str, step: int = -1, detail: str = "") -> None:
         ev = Event(kind=kind, source=self.id, robot_id=self.id, step=step, detail=detail, t_ns=self.clock.now_ns())
@@ -102,10 +112,7 @@ class PeerAgent:
 
     def run(self) -> int:
         """Run the steps to the scenario's last; returns the number of moves made."""
-        subs = [
-            self.bus.subscribe(keys.robot_states(self.run_id), self.inbox.callback("state")),
-            self.bus.watch_tokens(keys.alive(self.run_id, "robot") + "/*", self.inbox.callback("alive")),
-        ]
+        self._listen()
         token = self.bus.declare_token(keys.alive(self.run_id, "robot", self.id))
         try:
             wait_for_roles(self.bus, self.run_id, self.wait_for, self.startup_timeout, who=f"robot {self.id}")
@@ -117,6 +124,7 @@ class PeerAgent:
                 self.bus.publish(keys.robot_state(self.run_id, self.id), own.to_msgpack())
                 if k + 1 >= self.iterations:
                     break  # the last step is sensed for the final J, not acted on
+                self._check_hearing(k)
                 neighbours = self._gather(k, own)
                 target, J = self.planner.plan(k, own, neighbours)
                 decision = Decision(self.id, k, (float(target[0]), float(target[1])), J, used_of(neighbours), self.planner.lag, self.clock.now_ns())
@@ -131,9 +139,30 @@ class PeerAgent:
                 wait_for_departure(self.bus, self.run_id, "recorder", self.linger)
             return self.steps_done
         finally:
-            for s in subs:
+            for s in self._subs:
                 s.close()
             token.close()
+
+    def _listen(self) -> None:
+        """Declare the subscriptions to the team's states and liveliness tokens (again, closing the old ones)."""
+        for s in self._subs:
+            s.close()
+        self._subs = [
+            self.bus.subscribe(keys.robot_states(self.run_id), self.inbox.callback("state")),
+            self.bus.watch_tokens(keys.alive(self.run_id, "robot") + "/*", self.inbox.callback("alive")),
+        ]
+        self._heard_any = time.monotonic()
+
+    def _check_hearing(self, k: int) -> None:
+        """Listen again after a silence from every neighbour (module docstring); a no-op for a team of one."""
+        if not self.team:
+            return
+        silent = time.monotonic() - self._heard_any
+        if silent > max(self.listen_again, 2 * self.age_bound()):
+            self._listen()
+            if not self._relistened:  # said once per silence: alone for good (the others gone), it would say it every few seconds
+                self._event("waiting", step=k, detail=f"heard no neighbour for {silent:.1f} s: subscriptions declared again")
+            self._relistened += 1
 
     def _start(self) -> int:
         """The first step: 0 once the team's robots are up (or the start-up wait ends); joining, the team's newest step."""
@@ -220,7 +249,8 @@ class PeerAgent:
             del self._gone_at[rid]
         while len(steps) > _KEEP:
             del steps[min(steps)]
-        self._heard_at[rid] = time.monotonic()
+        self._heard_at[rid] = self._heard_any = time.monotonic()
+        self._relistened = 0
         self._aged.discard(rid)
 
     def _near(self, rid: str, own: RobotState, k: int) -> bool:

@@ -104,6 +104,10 @@ class _Closer:
         self._obj = obj
         self._lock = threading.Lock()
 
+    @property
+    def closed(self) -> bool:
+        return self._obj is None
+
     def close(self) -> None:
         with self._lock:
             obj, self._obj = self._obj, None
@@ -166,23 +170,22 @@ class ZenohBus:
         def on_sample(sample: zenoh.Sample) -> None:
             callback(str(sample.key_expr), sample.payload.to_bytes())
 
-        h = _Closer(self.session.declare_subscriber(key_expr, on_sample))
-        self._handles.append(h)
-        return h
+        return self._keep(_Closer(self.session.declare_subscriber(key_expr, on_sample)))
 
     def declare_token(self, key: str) -> Closeable:
-        h = _Closer(self.session.liveliness().declare_token(key))
-        self._handles.append(h)
-        return h
+        return self._keep(_Closer(self.session.liveliness().declare_token(key)))
 
     def watch_tokens(self, key_expr: str, callback: LivenessCallback) -> Closeable:
         def on_sample(sample: zenoh.Sample) -> None:
             callback(str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT)
 
-        h = _Closer(self.session.liveliness().declare_subscriber(key_expr, on_sample, history=True))
+        return self._keep(_Closer(self.session.liveliness().declare_subscriber(key_expr, on_sample, history=True)))
+
+    def _keep(self, h: _Closer) -> _Closer:
+        """Remember h to close with the session; forget the handles closed meanwhile (a robot re-subscribes while alone)."""
+        self._handles = [o for o in self._handles if not o.closed]
         self._handles.append(h)
         return h
-
 
     def close(self) -> None:
         for h in self._handles:

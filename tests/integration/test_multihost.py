@@ -251,14 +251,7 @@ def test_a_distributed_team_cut_in_two_keeps_deciding_on_both_sides(cli, hosts, 
         assert [k for t, k, _, _ in rows if t > healed], f"{rid} was not heard again"
         assert rows[-1][1] >= ITERATIONS - 50  # and was heard to the end of the run
     team = {r for ids in ROBOTS.values() for r in ids}
-    alone = []
     for rid, rows in decisions.items():  # healed, everyone decides from everyone again (r2 once went on alone)
         late = [used == team - {rid} for t, _, _, used in rows if healed + 3e9 < t < healed + 8e9]
         assert len(late) >= 50, (rid, len(late))
-        if sum(late) < 0.8 * len(late):
-            alone.append(rid)
-    if alone:
-        # Known open defect (README, partition paragraph): in 1 of 3 fresh-clone suite runs at
-        # cbe782b a healed client robot heard no neighbour's state for the rest of the run
-        # (its tokens were not the cause: taking a newer state as the token back did not help).
-        pytest.xfail(f"healed, {alone} decided from no or fewer neighbours: a healed client's subscription is not restored")
+        assert sum(late) >= 0.8 * len(late), (rid, sum(late), len(late), [e.detail for e in events if e.source == rid and e.kind == "waiting"])

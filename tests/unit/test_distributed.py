@@ -185,10 +185,16 @@ class _SplitHub:
     def endpoint(self, side: str | None) -> _SplitBus:
         return _SplitBus(self, side)
 
-    def cut(self, split: bool, *, announce: bool = True) -> None:
-        """Split or heal; ``announce=False`` heals without telling either side the other's tokens are back."""
+    def cut(self, split: bool, *, announce: bool = True, forget: str | None = None) -> None:
+        """Split or heal; ``announce=False`` heals without telling either side the other's tokens are back.
+
+        ``forget``: healing, the bus also forgets that side's subscriptions, so
+        its endpoints hear nothing until they subscribe again.
+        """
         with self.lock:
             self.split = split
+            if forget is not None:
+                self.subs = [e for e in self.subs if e[0] != forget]
             watchers, tokens = list(self.watch), list(self.tokens.values())
         if not split and not announce:
             return
@@ -213,7 +219,13 @@ class _SplitBus:
         entry = (self.side, key_expr, callback)
         with self.hub.lock:
             self.hub.subs.append(entry)
-        return SimpleNamespace(close=lambda: self.hub.subs.remove(entry))
+
+        def close() -> None:
+            with self.hub.lock:
+                if entry in self.hub.subs:  # the bus may have forgotten it (cut)
+                    self.hub.subs.remove(entry)
+
+        return SimpleNamespace(close=close)
 
     def declare_token(self, key: str) -> Any:
         token = object()
@@ -248,12 +260,15 @@ class _SplitBus:
         pass
 
 
-@pytest.mark.parametrize("announce", [True, False], ids=["tokens-announced", "tokens-not-announced"])
-def test_a_partitioned_team_keeps_covering_on_both_sides_and_hears_itself_again_once_healed(announce: bool) -> None:
-    """Healed, everyone uses everyone again, also when the bus never says the other side's tokens are back.
+@pytest.mark.parametrize(
+    "announce, forget", [(True, None), (False, None), (False, "a")], ids=["tokens-announced", "tokens-not-announced", "subscriptions-lost"]
+)
+def test_a_partitioned_team_keeps_covering_on_both_sides_and_hears_itself_again_once_healed(announce: bool, forget: str | None) -> None:
+    """Healed, everyone uses everyone again, also when the bus never says the other side's tokens are back or forgets its subscriptions.
 
     Over real Zenoh a robot cut off for 3 s once heard none of the others'
-    tokens again after the heal, and went on alone beside them.
+    tokens again after the heal, and went on alone beside them; one, a client
+    of a router, once heard no state at all for the rest of the run.
     """
     import time
 
@@ -266,7 +281,7 @@ def test_a_partitioned_team_keeps_covering_on_both_sides_and_hears_itself_again_
     agents = {
         r.id: PeerAgent(
             make_robot(sc, i, world, clock=FakeClock()), DistributedPlanner(mission, r.id), hub.endpoint(sides[r.id]), run="t", team=sc.ids,
-            iterations=sc.optimizer.iterations, wait_for=(), startup_timeout=10, max_age=0.5,
+            iterations=sc.optimizer.iterations, wait_for=(), startup_timeout=10, max_age=0.5, listen_again=0.3,
         )  # fmt: skip
         for i, r in enumerate(sc.robots)
     }
@@ -285,7 +300,8 @@ def test_a_partitioned_team_keeps_covering_on_both_sides_and_hears_itself_again_
     split_at = {r: a.steps_done for r, a in agents.items()}
     steps_at_least(max(split_at.values()) + 150)
     during = {r: a.core.motion.position().copy() for r, a in agents.items()}
-    hub.cut(False, announce=announce)
+    hub.cut(False, announce=announce, forget=forget)
+    time.sleep(1.5)  # longer than the silence after which a robot that hears no one subscribes again (2 age bounds)
     healed_at = max(a.steps_done for a in agents.values())
     steps_at_least(healed_at + 100)
     for a in agents.values():
