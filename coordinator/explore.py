@@ -82,6 +82,14 @@ arrived, and every 16 steps while nothing changes, every 8 during the sweep):
    halfway between what the team sees now on known cells and what the robots
    staying within 1 m of their place see: a journey that cannot pay back
    before the end is not started, and a plan that did not pay off is undone.
+   Besides the starts' placements, the options include relocations of the
+   current targets: one robot moved to the candidate where it adds most, or two
+   robots of different ranges trading places, whichever is worth most by
+   ((left - T) * gain - T * here / 2) / left (T its travel in steps, here what
+   only it sees now), then one more such move on top. On a map completed late
+   the search's best placement can need a robot to travel 20 m, which never
+   pays; moving one robot does (office1 of the tuning set: 0.86 to 0.90 of
+   0.90 at step 300).
    The choice replaces the old targets only if higher by 1% (no thrashing);
    robots of equal range are then matched to targets by pairwise swaps that
    shorten the summed path, and robots of different ranges swap when that
@@ -734,6 +742,12 @@ class Explorer:
         # Every start's placement is an option: the placement search alone cannot weigh a
         # better placement against the journey to it.
         options = [(worth(self.targets), 0, self.targets)] + [(worth(t), 1, t) for t in placements]
+        if self.targets is not None:
+            # And the current targets with one robot (then two) moved, travel weighed: what the
+            # search finds may need the whole team to travel, a journey that does not pay.
+            ty, tx, tok = m.cell(self.targets)
+            if np.all(tok & trav[ty, tx]):
+                options += [(worth(t), 1, t) for t in self._relocations(self.targets, cand, masks, values, block, trav, sep, reach, left)]
         if self._best_x is not None:
             options.append((worth(self._best_x), 2, self._best_x))
         keep = options[0][0]
@@ -769,6 +783,65 @@ class Explorer:
             ty, tx, _ = m.cell(t[None])
             self._fields[i] = _geodesic(trav, (int(ty[0]), int(tx[0])))
             self._arrived = False
+
+    def _relocations(
+        self, base: np.ndarray, cand: np.ndarray, masks: dict[float, np.ndarray], values: np.ndarray, block: np.ndarray, trav: np.ndarray, sep: float, reach: list[np.ndarray], left: int
+    ) -> list[np.ndarray]:
+        """Placements that move one robot of ``base`` to where it adds most, or swap two of different ranges, travel weighed; then one more such move.
+
+        The placement search weighs no journey: on a map seen late, its best
+        placements can reshuffle the whole team (the slowest robot 20 m away), a
+        journey that never pays, while moving a single robot would. A robot's
+        move to candidate c is worth ((left - T) * (gain(c) - here) - T * here / 2)
+        / left, T its geodesic travel in steps: what it adds there, for the steps
+        left after it arrives, against about half of what only it sees now, lost
+        on the way (``worth`` in _plan weighs the options properly). A swap of
+        robots i and j is weighed alike, T the longer of the two journeys.
+        """
+        fm = {r: mk.astype(np.float32) for r, mk in masks.items()}
+        x, mk = self._at(base, block)
+        cy, cx, _ = self.map.cell(cand)
+        M = len(x)
+        out: list[np.ndarray] = []
+        mixed = len(set(self.ranges.tolist())) > 1
+        for _ in range(2):
+            best: tuple[float, dict[int, tuple[np.ndarray, np.ndarray]]] | None = None  # score, robot -> (place, mask)
+            for i in range(M):
+                others = [j for j in range(M) if j != i]
+                gain = self._gains(i, x, mk, cand, fm, values, others, sep)
+                cov = np.logical_or.reduce([mk[j] for j in others]) if others else np.zeros_like(mk[0])
+                here = float(values[mk[i] & ~cov].sum())
+                T = np.minimum(reach[i][cy, cx] / self.max_step, float(left))
+                ok = np.isfinite(gain)
+                score = np.where(ok, ((left - T) * (np.where(ok, gain, 0.0) - here) - 0.5 * T * here) / left, -np.inf)
+                k = int(np.argmax(score))
+                if np.isfinite(score[k]) and score[k] > 0 and (best is None or score[k] > best[0]):
+                    best = (float(score[k]), {i: (cand[k], masks[float(self.ranges[i])][k])})
+            if mixed:
+                # Two robots of different ranges trading places: the longer range where it sees more.
+                xy, xx, _ = self.map.cell(x)
+                total = self._covered(mk, values)
+                for i in range(M):
+                    for j in range(i + 1, M):
+                        if self.ranges[i] == self.ranges[j]:
+                            continue
+                        T_ = min(max(float(reach[i][xy[j], xx[j]]), float(reach[j][xy[i], xx[i]])) / self.max_step, float(left))
+                        trial = list(mk)
+                        trial[i] = self._rays[float(self.ranges[i])].masks(self.map, block, x[j][None])[0]
+                        trial[j] = self._rays[float(self.ranges[j])].masks(self.map, block, x[i][None])[0]
+                        rest = [mk[q] for q in range(M) if q not in (i, j)]
+                        here = total - (self._covered(rest, values) if rest else 0.0)
+                        sc = ((left - T_) * (self._covered(trial, values) - total) - 0.5 * T_ * here) / left
+                        if sc > 0 and (best is None or sc > best[0]):
+                            best = (sc, {i: (x[j].copy(), trial[i]), j: (x[i].copy(), trial[j])})
+            if best is None:
+                break
+            x, mk = x.copy(), list(mk)
+            for i, (p, mask) in best[1].items():
+                x[i], mk[i] = p, mask
+            x, mk = self._pattern(x, mk, values, block, trav, sep)
+            out.append(x)
+        return out
 
     def _sweep(self, x: np.ndarray, step: int, cand: np.ndarray, masks: dict[float, np.ndarray], reach: list[np.ndarray], block: np.ndarray) -> np.ndarray | None:
         """Targets of the exploration sweep, or None once it is over.

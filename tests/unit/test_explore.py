@@ -384,3 +384,44 @@ def test_a_team_formed_during_the_sweep_sweeps_on_from_the_learned_map() -> None
     late = opt.for_team(team)
     late._plan(x3, team.separation, step=int(late.sweep_budget * late.horizon))
     assert not late._sweeping
+
+
+def _huddle() -> tuple[Explorer, np.ndarray, dict[str, object]]:
+    """Three robots of range 2 in open, seen space, two of them side by side; their targets where they stand."""
+    sc = load_scenario("convex")
+    robots = tuple(dataclasses.replace(sc.robots[i], range=2.0) for i in range(3))
+    mission = Mission(name="open", seed=1, robots=robots, optimizer=sc.optimizer, radius=0.3, free_area=400.0, bounds=(0.0, 0.0, 20.0, 20.0))
+    opt = Explorer(mission)
+    opt.map.seen[:] = True
+    x = np.array([[5.0, 5.0], [5.8, 5.0], [15.0, 15.0]])
+    m = opt.map
+    trav = opt._traversable(x)
+    cells = np.argwhere(trav)[::9]
+    ry, rx, _ = m.cell(x)
+    parts: dict[str, object] = {
+        "cand": np.stack([m.xc[cells[:, 1]], m.yc[cells[:, 0]]], axis=1),
+        "masks": {r: opt._cell_masks(r, m.wall, cells) for r in opt._rays},
+        "values": np.ones(m.nx * m.ny, dtype=np.float32),
+        "block": m.wall,
+        "trav": trav,
+        "sep": mission.separation + 0.05,
+        "reach": [explore._geodesic(trav, (int(iy), int(ix))) * m.h for iy, ix in zip(ry, rx)],
+    }
+    return opt, x, parts
+
+
+def test_a_relocation_moves_one_robot_of_a_huddle_to_open_space_when_the_journey_pays() -> None:
+    """The placement search weighs no journey; a relocation moves only one robot (then a second), travel weighed."""
+    opt, x, p = _huddle()
+    out = opt._relocations(x, left=400, **p)  # type: ignore[arg-type]
+    assert out, "no relocation proposed"
+    first = out[0]
+    moved = np.hypot(*(first - x).T) > 1.0
+    assert moved.sum() == 1 and (moved[0] or moved[1])  # one of the two side by side, not the one alone
+    assert np.hypot(*(first[2] - x[2])) < 0.5
+    idx = [0, 1, 2]
+    values, block = p["values"], p["block"]
+    assert opt._score_of(first, idx, values, block) > opt._score_of(x, idx, values, block) * 1.2  # type: ignore[arg-type]
+    # With two steps left no long journey pays back: at most a step aside (and the pattern moves' 0.7 m).
+    for t in opt._relocations(x, left=2, **p):  # type: ignore[arg-type]
+        assert np.max(np.hypot(*(t - x).T)) <= 2 * opt.max_step + 0.7 + 1e-9
