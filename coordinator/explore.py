@@ -83,10 +83,13 @@ arrived, and every 16 steps while nothing changes, every 8 during the sweep):
    staying within 1 m of their place see: a journey that cannot pay back
    before the end is not started, and a plan that did not pay off is undone.
    Besides the starts' placements, the options include relocations of the
-   current targets: one robot moved to the candidate where it adds most, or two
-   robots of different ranges trading places, whichever is worth most by
-   ((left - T) * gain - T * here / 2) / left (T its travel in steps, here what
-   only it sees now), then one more such move on top. On a map completed late
+   current targets: one robot moved to a candidate, or two robots of different
+   ranges trading places, the move with the highest ((left - T) * (gain -
+   here) - T * here / 2) / left (T the travel in steps from where the robots
+   are, gain what the moved robots see there and here what they see at their
+   targets, counting only what no other robot sees), then pattern moves of
+   every robot (as for the placements), then one more such move on top. On a
+   map completed late
    the search's best placement can need a robot to travel 20 m, which never
    pays; moving one robot does (office1 of the tuning set: 0.86 to 0.90 of
    0.90 at step 300).

@@ -117,6 +117,7 @@ class PeerAgent:
         try:
             wait_for_roles(self.bus, self.run_id, self.wait_for, self.startup_timeout, who=f"robot {self.id}")
             k = self._start()
+            self._heard_any = time.monotonic()  # the start-up wait is no silence
             self._event("joined" if self.join else "ready", step=k, detail=f"distributed, {'lockstep' if self.lockstep else 'bounded lag 1'}, from step {k}")
             while k < self.iterations:
                 k = self._catch_up(k)
@@ -144,13 +145,16 @@ class PeerAgent:
             token.close()
 
     def _listen(self) -> None:
-        """Declare the subscriptions to the team's states and liveliness tokens (again, closing the old ones)."""
-        for s in self._subs:
-            s.close()
-        self._subs = [
+        """Declare the subscriptions to the team's states and liveliness tokens (again: then the old ones are closed after).
+
+        New before old, so nothing is missed in between; a state heard on both is dropped as a duplicate.
+        """
+        old, self._subs = self._subs, [
             self.bus.subscribe(keys.robot_states(self.run_id), self.inbox.callback("state")),
             self.bus.watch_tokens(keys.alive(self.run_id, "robot") + "/*", self.inbox.callback("alive")),
         ]
+        for s in old:
+            s.close()
         self._heard_any = time.monotonic()
 
     def _check_hearing(self, k: int) -> None:

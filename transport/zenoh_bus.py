@@ -183,14 +183,16 @@ class ZenohBus:
 
     def _keep(self, h: _Closer) -> _Closer:
         """Remember h to close with the session; forget the handles closed meanwhile (a robot re-subscribes while alone)."""
-        self._handles = [o for o in self._handles if not o.closed]
-        self._handles.append(h)
+        with self._lock:
+            self._handles = [o for o in self._handles if not o.closed]
+            self._handles.append(h)
         return h
 
     def close(self) -> None:
-        for h in self._handles:
+        with self._lock:
+            handles, self._handles = self._handles, []
+        for h in handles:
             h.close()
-        self._handles.clear()
         with self._lock:
             for pub in self._publishers.values():
                 try:

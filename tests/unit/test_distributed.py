@@ -320,3 +320,31 @@ def test_a_partitioned_team_keeps_covering_on_both_sides_and_hears_itself_again_
         healed = [d for d in mine[rid] if d.step > healed_at + 20]
         assert any({sides[j] for j, _ in d.used} == {"a", "b"} for d in healed), rid  # and everyone again once healed
         assert not np.array_equal(during[rid], sc.robots[list(sides).index(rid)].start)
+
+
+def test_a_robot_that_waited_long_for_its_team_at_start_up_does_not_take_that_for_a_silence() -> None:
+    """Hearing no one for ``listen_again`` s makes a robot subscribe again; the start-up wait must not count."""
+    import time
+
+    sc = load_scenario("convex").replace(algorithm="cao", iterations=60, seed=4)
+    hub = _SplitHub()
+    events: list[Event] = []
+    hub.endpoint(None).subscribe("swarm/t/event/*", lambda key, payload: events.append(Event.from_msgpack(payload)))
+    mission, world = sc.mission(), sc.world()
+    agents = [
+        PeerAgent(
+            make_robot(sc, i, world, clock=FakeClock()), DistributedPlanner(mission, r.id), hub.endpoint("a"), run="t", team=sc.ids,
+            iterations=sc.optimizer.iterations, wait_for=(), startup_timeout=10, max_age=0.2, listen_again=0.2,
+        )  # fmt: skip
+        for i, r in enumerate(sc.robots)
+    ]
+    threads = [threading.Thread(target=a.run, daemon=True) for a in agents]
+    threads[0].start()
+    time.sleep(1.0)  # the others start a second later: five times listen_again
+    for t in threads[1:]:
+        t.start()
+    for t in threads:
+        t.join(timeout=30)
+        assert not t.is_alive()
+    assert all(a.steps_done == sc.optimizer.iterations - 1 for a in agents)
+    assert [e.detail for e in events if e.kind == "waiting"] == []

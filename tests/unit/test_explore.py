@@ -387,9 +387,9 @@ def test_a_team_formed_during_the_sweep_sweeps_on_from_the_learned_map() -> None
 
 
 def _huddle() -> tuple[Explorer, np.ndarray, dict[str, object]]:
-    """Three robots of range 2 in open, seen space, two of them side by side; their targets where they stand."""
+    """Robots of ranges 2, 2 and 2.5 in open, seen space, the first two side by side; their targets where they stand."""
     sc = load_scenario("convex")
-    robots = tuple(dataclasses.replace(sc.robots[i], range=2.0) for i in range(3))
+    robots = tuple(dataclasses.replace(sc.robots[i], range=r) for i, r in enumerate((2.0, 2.0, 2.5)))
     mission = Mission(name="open", seed=1, robots=robots, optimizer=sc.optimizer, radius=0.3, free_area=400.0, bounds=(0.0, 0.0, 20.0, 20.0))
     opt = Explorer(mission)
     opt.map.seen[:] = True
@@ -417,7 +417,7 @@ def test_a_relocation_moves_one_robot_of_a_huddle_to_open_space_when_the_journey
     assert out, "no relocation proposed"
     first = out[0]
     moved = np.hypot(*(first - x).T) > 1.0
-    assert moved.sum() == 1 and (moved[0] or moved[1])  # one of the two side by side, not the one alone
+    assert moved.sum() == 1 and (moved[0] or moved[1])  # one of the two side by side, not the one alone (nor a swap with it)
     assert np.hypot(*(first[2] - x[2])) < 0.5
     idx = [0, 1, 2]
     values, block = p["values"], p["block"]
