@@ -20,10 +20,14 @@ before its token went counts as the token back: over a healed link Zenoh does
 not always announce again a token it withdrew (a robot cut off for 3 s once
 heard none of the others' tokens for the rest of the run, and went on alone
 beside them). A robot that hears no neighbour's state at all for a while
-(``listen_again`` seconds, or two age bounds if longer; again after each such
-silence while it lasts) declares its subscriptions again: over a healed client
-link Zenoh did not always restore them either (a robot once decided alone for
-the rest of the run, its own states still reaching the others).
+(``listen_again`` seconds, or two age bounds if longer) opens a new Zenoh
+session (``ZenohBus.reopen``) once its session has had a link for a second
+(over any other bus it declares its subscriptions again); the waits double up
+to 16 times while the silence lasts. Over a
+healed client link a robot once heard no state for the rest of the run, its own
+states still reaching the others and the router still answering its liveliness
+queries, and declaring its subscriptions again on the same session (9 times)
+did not help.
 """
 
 from __future__ import annotations
@@ -52,6 +56,8 @@ _KEEP = 4  # states kept per neighbour (lockstep needs this step's; others may b
 _PACE_WINDOW = 50  # steps whose median period a robot alone keeps to
 _AGE_PERIODS = 5  # a silent neighbour is waited for at least this many of the team's step periods
 LISTEN_AGAIN = 2.0  # seconds with no neighbour heard before the subscriptions are declared again
+_LINK_GRACE = 1.0  # seconds a silent robot's session has its link back before a new one is opened
+_REOPEN_BACKOFF = 16  # a silence that goes on is met by a new session after 2, 4, ... up to 16 such waits
 
 
 class PeerAgent:
@@ -105,6 +111,7 @@ class PeerAgent:
         self._subs: list[Closeable] = []
         self._heard_any = time.monotonic()  # monotonic time of the newest state heard from any neighbour, or of the last listen
         self._relistened = 0  # times the subscriptions were declared again in the present silence
+        self._linked_since: float | None = None  # in a silence, since when the session has had a link
 
     def _event(self, kind: str, step: int = -1, detail: str = "") -> None:
         ev = Event(kind=kind, source=self.id, robot_id=self.id, step=step, detail=detail, t_ns=self.clock.now_ns())
@@ -158,15 +165,40 @@ class PeerAgent:
         self._heard_any = time.monotonic()
 
     def _check_hearing(self, k: int) -> None:
-        """Listen again after a silence from every neighbour (module docstring); a no-op for a team of one."""
+        """After a silence from every neighbour, listen again (module docstring); a no-op for a team of one.
+
+        On a bus that can open a new session (``reopen``) and tell whether it has a
+        link (``linked``), that is what it does, once it has had a link for a
+        second (the old session may still come back by itself); on any other bus
+        it declares its subscriptions again.
+        """
         if not self.team:
             return
-        silent = time.monotonic() - self._heard_any
-        if silent > max(self.listen_again, 2 * self.age_bound()):
+        now = time.monotonic()
+        quiet = max(self.listen_again, 2 * self.age_bound()) * min(2**self._relistened, _REOPEN_BACKOFF)
+        if now - self._heard_any <= quiet:
+            return
+        reopen, linked = getattr(self.bus, "reopen", None), getattr(self.bus, "linked", None)
+        how = "subscriptions declared again"
+        if reopen is not None and linked is not None:
+            if not linked():
+                self._linked_since = None
+                return  # cut off: nothing to do until the link is back
+            if self._linked_since is None:
+                self._linked_since = now
+            if now - self._linked_since < _LINK_GRACE:
+                return
+            if reopen():
+                how = "Zenoh session opened again"
+            else:
+                self._listen()
+        else:
             self._listen()
-            if not self._relistened:  # said once per silence: alone for good (the others gone), it would say it every few seconds
-                self._event("waiting", step=k, detail=f"heard no neighbour for {silent:.1f} s: subscriptions declared again")
-            self._relistened += 1
+        if self._relistened < 2:  # said twice per silence at most: alone for good (the others gone), it would say it every few seconds
+            self._event("waiting", step=k, detail=f"heard no neighbour for {now - self._heard_any:.1f} s: {how}")
+        self._heard_any = time.monotonic()
+        self._linked_since = None
+        self._relistened += 1
 
     def _start(self) -> int:
         """The first step: 0 once the team's robots are up (or the start-up wait ends); joining, the team's newest step."""

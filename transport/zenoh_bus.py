@@ -15,7 +15,7 @@ import json
 import re
 import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -100,9 +100,16 @@ def check_endpoint(endpoint: str, *, flag: str = "endpoint") -> None:
 
 
 class _Closer:
-    def __init__(self, obj: object) -> None:
+    def __init__(self, obj: object, declare: Callable[[], object] | None = None) -> None:
         self._obj = obj
+        self._declare = declare  # declares it again, on the bus's present session (ZenohBus.reopen)
         self._lock = threading.Lock()
+
+    def redeclare(self) -> None:
+        """Declare it again (its session was replaced); a closed handle stays closed."""
+        with self._lock:
+            if self._obj is not None and self._declare is not None:
+                self._obj = self._declare()
 
     @property
     def closed(self) -> bool:
@@ -135,6 +142,38 @@ class ZenohBus:
         self._publishers: dict[str, zenoh.Publisher] = {}
         self._lock = threading.Lock()
         self._handles: list[_Closer] = []
+
+    def reopen(self) -> bool:
+        """Open a new session (a new Zenoh id) with the same options, declare every open handle on it, close the old one.
+
+        For a link that came back without its routes: over a healed client link a
+        robot once heard no state for the rest of the run, even after declaring its
+        subscriptions again on the same session, while its own messages got through.
+        False, the old session kept, if it has no link (still reconnecting) or the
+        new one cannot be opened (a fixed listening port the old session holds).
+        """
+        if not self.linked():
+            return False  # the link is still down: the old session is reconnecting, a new one would do no better
+        try:
+            new = zenoh.open(self.options.to_config())
+        except Exception:
+            return False
+        with self._lock:
+            old, self.session = self.session, new
+            for pub in self._publishers.values():
+                try:
+                    pub.undeclare()
+                except Exception:
+                    pass
+            self._publishers.clear()
+            handles = [h for h in self._handles if not h.closed]
+        for h in handles:
+            h.redeclare()
+        try:
+            old.close()
+        except Exception:
+            pass
+        return True
 
     def linked(self) -> bool:
         """Whether this session has a link to at least one other peer or router."""
@@ -170,16 +209,25 @@ class ZenohBus:
         def on_sample(sample: zenoh.Sample) -> None:
             callback(str(sample.key_expr), sample.payload.to_bytes())
 
-        return self._keep(_Closer(self.session.declare_subscriber(key_expr, on_sample)))
+        def declare() -> object:
+            return self.session.declare_subscriber(key_expr, on_sample)
+
+        return self._keep(_Closer(declare(), declare))
 
     def declare_token(self, key: str) -> Closeable:
-        return self._keep(_Closer(self.session.liveliness().declare_token(key)))
+        def declare() -> object:
+            return self.session.liveliness().declare_token(key)
+
+        return self._keep(_Closer(declare(), declare))
 
     def watch_tokens(self, key_expr: str, callback: LivenessCallback) -> Closeable:
         def on_sample(sample: zenoh.Sample) -> None:
             callback(str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT)
 
-        return self._keep(_Closer(self.session.liveliness().declare_subscriber(key_expr, on_sample, history=True)))
+        def declare() -> object:
+            return self.session.liveliness().declare_subscriber(key_expr, on_sample, history=True)
+
+        return self._keep(_Closer(declare(), declare))
 
     def _keep(self, h: _Closer) -> _Closer:
         """Remember h to close with the session; forget the handles closed meanwhile (a robot re-subscribes while alone)."""

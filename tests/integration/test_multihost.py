@@ -250,6 +250,7 @@ def test_a_distributed_team_cut_in_two_keeps_deciding_on_both_sides(cli, hosts, 
         assert _rejoined_at(rows, events, rid, healed) >= before + 20, rid  # it went on deciding while cut off
         assert [k for t, k, _, _ in rows if t > healed], f"{rid} was not heard again"
         assert rows[-1][1] >= ITERATIONS - 50  # and was heard to the end of the run
+    print("waiting:", [(e.source, e.detail) for e in events if e.kind == "waiting"])  # shown with -s: who listened again, and how
     team = {r for ids in ROBOTS.values() for r in ids}
     for rid, rows in decisions.items():  # healed, everyone decides from everyone again (r2 once went on alone)
         late = [used == team - {rid} for t, _, _, used in rows if healed + 3e9 < t < healed + 8e9]

@@ -82,3 +82,62 @@ def test_a_connect_to_nowhere_is_said_at_once(capsys: pytest.CaptureFixture[str]
         say_if_unlinked(bus, [f"tcp/127.0.0.1:{port}"], "robot r1", wait=0.5)
     err = capsys.readouterr().err
     assert f"robot r1: no link to tcp/127.0.0.1:{port} after 0.5 s: nothing answers there" in err
+
+
+def test_a_reopened_session_keeps_its_subscriptions_and_tokens_and_the_old_ones_go() -> None:
+    """ZenohBus.reopen: a new session (a new Zenoh id), every open handle declared on it, the old session closed."""
+    import socket
+    from typing import Any
+
+    from transport.zenoh_bus import ZenohBus, ZenohOptions
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    hub = ZenohBus(ZenohOptions(listen=[f"tcp/127.0.0.1:{port}"]))
+    client = ZenohBus(ZenohOptions(mode="client", listen=[], connect=[f"tcp/127.0.0.1:{port}"]))
+    try:
+        got: list[bytes] = []
+        tokens: list[tuple[str, bool]] = []
+        client.subscribe("t/data", lambda key, payload: got.append(payload))
+        gone = client.subscribe("t/other", lambda key, payload: got.append(b"closed " + payload))
+        client.declare_token("t/alive/c")
+        hub.watch_tokens("t/alive/*", lambda key, up: tokens.append((key, up)))
+
+        def wait(cond: Any, what: str) -> None:
+            deadline = time.monotonic() + 10
+            while not cond():
+                assert time.monotonic() < deadline, what
+                time.sleep(0.02)
+                hub.publish("t/data", b"x")
+
+        wait(lambda: got and tokens == [("t/alive/c", True)], "the first session heard and seen")
+        gone.close()
+        before = client.session.info.zid()
+        assert client.reopen()
+        assert client.session.info.zid() != before
+        got.clear()
+        wait(lambda: got, "the new session hears")
+        hub.publish("t/other", b"y")
+        time.sleep(0.3)
+        now: list[tuple[str, bool]] = []
+        hub.watch_tokens("t/alive/*", lambda key, up: now.append((key, up)))  # a new watcher: the tokens alive now
+        wait(lambda: now == [("t/alive/c", True)], "the token declared again")
+        assert not [p for p in got if p.startswith(b"closed")]  # a handle closed before stays closed
+    finally:
+        client.close()
+        hub.close()
+
+
+def test_reopen_keeps_the_session_when_it_has_no_link() -> None:
+    import socket
+
+    from transport.zenoh_bus import ZenohBus, ZenohOptions
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    with ZenohBus(ZenohOptions(connect=[f"tcp/127.0.0.1:{port}"])) as bus:
+        before = bus.session
+        assert not bus.reopen()
+        assert bus.session is before
