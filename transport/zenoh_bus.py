@@ -160,12 +160,7 @@ class ZenohBus:
             return False
         with self._lock:
             old, self.session = self.session, new
-            for pub in self._publishers.values():
-                try:
-                    pub.undeclare()
-                except Exception:
-                    pass
-            self._publishers.clear()
+            self._drop_publishers()
             handles = [h for h in self._handles if not h.closed]
         for h in handles:
             h.redeclare()
@@ -229,6 +224,15 @@ class ZenohBus:
 
         return self._keep(_Closer(declare(), declare))
 
+    def _drop_publishers(self) -> None:
+        """Undeclare the cached publishers (the caller holds the lock)."""
+        for pub in self._publishers.values():
+            try:
+                pub.undeclare()
+            except Exception:
+                pass  # the session may already be closed
+        self._publishers.clear()
+
     def _keep(self, h: _Closer) -> _Closer:
         """Remember h to close with the session; forget the handles closed meanwhile (a robot re-subscribes while alone)."""
         with self._lock:
@@ -242,11 +246,6 @@ class ZenohBus:
         for h in handles:
             h.close()
         with self._lock:
-            for pub in self._publishers.values():
-                try:
-                    pub.undeclare()
-                except Exception:
-                    pass
-            self._publishers.clear()
+            self._drop_publishers()
         if not self.session.is_closed():
             self.session.close()
