@@ -425,3 +425,15 @@ def test_a_relocation_moves_one_robot_of_a_huddle_to_open_space_when_the_journey
     # With two steps left no long journey pays back: at most a step aside (and the pattern moves' 0.7 m).
     for t in opt._relocations(x, left=2, **p):  # type: ignore[arg-type]
         assert np.max(np.hypot(*(t - x).T)) <= 2 * opt.max_step + 0.7 + 1e-9
+
+
+def test_the_plan_takes_a_relocation_when_the_search_offers_nothing_better(monkeypatch: pytest.MonkeyPatch) -> None:
+    """_plan weighs the relocations beside the search's placements: with the search made to offer only the
+    current targets, the huddle is broken up by moving one robot."""
+    opt, x, _ = _huddle()
+    opt.targets = x.copy()
+    opt._sweeping = False
+    monkeypatch.setattr(opt, "_place", lambda cand, masks, values, block, trav, sep, starts, *a, **k: [opt.targets.copy() for _ in starts])
+    opt._plan(x, opt.mission.separation, step=200)
+    moved = np.hypot(*(opt.targets - x).T) > 1.0
+    assert moved.sum() == 1 and (moved[0] or moved[1]), opt.targets
