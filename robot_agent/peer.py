@@ -55,7 +55,7 @@ MAX_AGE = 1.0  # seconds a live neighbour may stay silent before it is no longer
 _KEEP = 4  # states kept per neighbour (lockstep needs this step's; others may be a step ahead)
 _PACE_WINDOW = 50  # steps whose median period a robot alone keeps to
 _AGE_PERIODS = 5  # a silent neighbour is waited for at least this many of the team's step periods
-LISTEN_AGAIN = 2.0  # seconds with no neighbour heard before the subscriptions are declared again
+LISTEN_AGAIN = 2.0  # seconds with no neighbour heard before a new session is opened (or the subscriptions declared again)
 _LINK_GRACE = 1.0  # seconds a silent robot's session has its link back before a new one is opened
 _REOPEN_BACKOFF = 16  # a silence that goes on is met by a new session after 2, 4, ... up to 16 such waits
 
@@ -109,7 +109,7 @@ class PeerAgent:
         self._aged: set[str] = set()  # silent past max_age: not waited for until heard again
         self._periods: list[float] = []  # recent step periods with neighbours heard, seconds (the team's pace)
         self._subs: list[Closeable] = []
-        self._heard_any = time.monotonic()  # monotonic time of the newest state heard from any neighbour, or of the last listen
+        self._heard_any = time.monotonic()  # monotonic time of the newest state heard from any neighbour, of the start, or of the last listen
         self._relistened = 0  # times the subscriptions were declared again in the present silence
         self._linked_since: float | None = None  # in a silence, since when the session has had a link
 
@@ -162,7 +162,6 @@ class PeerAgent:
         ]
         for s in old:
             s.close()
-        self._heard_any = time.monotonic()
 
     def _check_hearing(self, k: int) -> None:
         """After a silence from every neighbour, listen again (module docstring); a no-op for a team of one.

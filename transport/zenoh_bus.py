@@ -100,15 +100,15 @@ def check_endpoint(endpoint: str, *, flag: str = "endpoint") -> None:
 
 
 class _Closer:
-    def __init__(self, obj: object, declare: Callable[[], object] | None = None) -> None:
-        self._obj = obj
-        self._declare = declare  # declares it again, on the bus's present session (ZenohBus.reopen)
+    def __init__(self, declare: Callable[[], object]) -> None:
+        self._declare = declare  # declares it, on the bus's present session (again after ZenohBus.reopen)
+        self._obj: object | None = declare()
         self._lock = threading.Lock()
 
     def redeclare(self) -> None:
         """Declare it again (its session was replaced); a closed handle stays closed."""
         with self._lock:
-            if self._obj is not None and self._declare is not None:
+            if self._obj is not None:
                 self._obj = self._declare()
 
     @property
@@ -207,13 +207,13 @@ class ZenohBus:
         def declare() -> object:
             return self.session.declare_subscriber(key_expr, on_sample)
 
-        return self._keep(_Closer(declare(), declare))
+        return self._keep(_Closer(declare))
 
     def declare_token(self, key: str) -> Closeable:
         def declare() -> object:
             return self.session.liveliness().declare_token(key)
 
-        return self._keep(_Closer(declare(), declare))
+        return self._keep(_Closer(declare))
 
     def watch_tokens(self, key_expr: str, callback: LivenessCallback) -> Closeable:
         def on_sample(sample: zenoh.Sample) -> None:
@@ -222,7 +222,7 @@ class ZenohBus:
         def declare() -> object:
             return self.session.liveliness().declare_subscriber(key_expr, on_sample, history=True)
 
-        return self._keep(_Closer(declare(), declare))
+        return self._keep(_Closer(declare))
 
     def _drop_publishers(self) -> None:
         """Undeclare the cached publishers (the caller holds the lock)."""
