@@ -76,12 +76,18 @@ arrived, and every 16 steps while nothing changes, every 8 during the sweep):
    Targets keep ``separation`` + 0.05 m apart.
 4. Choice: every start's placement, the old targets and the best measured
    configuration are compared by the coverage they give summed over the steps
-   left in the mission, (T * J_during + (left - T) * J_hat - c_travel * path)
-   / left, with T the slowest robot's geodesic travel time (a robot off the
-   traversable set starts from the nearest traversable cell) and J_during
-   halfway between what the team sees now on known cells and what the robots
-   staying within 1 m of their place see: a journey that cannot pay back
-   before the end is not started, and a plan that did not pay off is undone.
+   left in the mission, (E + (left - T) * J_hat - c_travel * path) / left,
+   with T the geodesic travel time of the slowest robot that travels (a robot
+   off the traversable set starts from the nearest traversable cell) and E the
+   coverage summed over the journey, robot by robot (``_en_route``): the
+   robots staying within 1 m of their place keep their view, each travelling
+   robot adds its target's view (known cells) when it arrives, and until then
+   sees half its share of what the team sees now. A journey that cannot pay
+   back before the end is not started, and a plan that did not pay off is
+   undone. (Counting the team at half its view until the slowest robot
+   arrived turned down journeys in which all but one robot arrive early: on
+   hall8 of the tuning set the team stood at 0.96 of its oracle from step 170
+   on while the search offered 0.99.)
    Besides the starts' placements, the options include relocations of the
    current targets: one robot moved to a candidate, or two robots of different
    ranges trading places, the move with the highest ((left - T) * (gain -
@@ -729,18 +735,28 @@ class Explorer:
                 return -np.inf
             if not np.all(m.cell(t)[2]):
                 return -np.inf
-            # Travel time: the team's slowest robot.
+            # While travelling: robots within _STAY of their target keep their view; each of
+            # the others adds its target's view when it arrives, and until then the team sees
+            # halfway between what it sees now (known cells) and what the robots staying see.
+            # A journey pays only if it arrives early enough for the gain to outweigh what is
+            # left behind.
             d, di = self._travel(x, t, reach, detour=True)
-            T = float(np.max(di)) / self.max_step
-            # While travelling: what the team sees now (known cells) fades to what the robots
-            # staying put see, about halfway on average. A journey pays only if it arrives
-            # early enough for the gain to outweigh what is left behind.
             stay = [i for i in range(len(x)) if np.min(np.where(self.ranges == self.ranges[i], d[i], np.inf)) <= _STAY]
-            during = 0.5 * (now + self._score_of(x[stay], stay, known, block))
-            after = self._score_of(t, list(range(len(t))), values, block)
-            T = min(T, float(left))
+            views = self._at(t, block)[1]
+            after = self._covered(views, values)
+            cov = np.zeros(m.nx * m.ny, dtype=bool)
+            for i in stay:
+                cov |= self._rays[float(self.ranges[i])].masks(m, block, x[i][None])[0]
+            moving = np.flatnonzero(di > _STAY)
+            arrive = np.minimum(di[moving] / self.max_step, float(left))  # steps
+            order = np.argsort(arrive, kind="stable")
+            seen = [float(known[cov].sum())]
+            for k in order.tolist():
+                cov |= views[int(moving[k])]
+                seen.append(float(known[cov].sum()))
+            T = float(arrive[order[-1]]) if len(order) else 0.0
             # The journey's length breaks ties (mirror placements), once over the mission, not per step.
-            return (T * during + (left - T) * after - lam * float(np.sum(di))) / left
+            return (_en_route(now, arrive[order], np.array(seen)) + (left - T) * after - lam * float(np.sum(di))) / left
 
         # Every start's placement is an option: the placement search alone cannot weigh a
         # better placement against the journey to it.
@@ -1297,6 +1313,25 @@ class Explorer:
         if not feasible(out[None])[0]:
             return x.copy()
         return out
+
+
+def _en_route(now: float, arrive: np.ndarray, seen: np.ndarray) -> float:
+    """Coverage (cells x steps) summed over a journey, until the last robot arrives.
+
+    ``arrive``: the steps at which the travelling robots arrive, ascending;
+    ``seen[n]``: what the team sees once the first n of them have arrived (those
+    that stay where they are counted from the start), so ``seen[0]`` is what the
+    staying robots see. Until a robot arrives it still sees about half of its
+    share of ``now``, what the whole team sees at the start: the travelling
+    robots' share, now - seen[0], halved, split evenly among them. With one
+    robot travelling this is T * (now + seen[0]) / 2.
+    """
+    n = len(arrive)
+    if n == 0:
+        return 0.0
+    lost = 0.5 * max(0.0, now - float(seen[0]))
+    steps = np.diff(np.concatenate([[0.0], arrive]))
+    return float(np.sum(steps * (seen[:n] + lost * (n - np.arange(n)) / n)))
 
 
 def _components(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

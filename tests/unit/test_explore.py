@@ -437,3 +437,32 @@ def test_the_plan_takes_a_relocation_when_the_search_offers_nothing_better(monke
     opt._plan(x, opt.mission.separation, step=200)
     moved = np.hypot(*(opt.targets - x).T) > 1.0
     assert moved.sum() == 1 and (moved[0] or moved[1]), opt.targets
+
+
+def test_the_journey_is_summed_robot_by_robot_as_each_arrives() -> None:
+    """Each travelling robot adds its target's view when it arrives; until then it sees half its share of now."""
+    # One robot travelling: T steps halfway between now and what the staying robots see.
+    assert explore._en_route(10.0, np.array([20.0]), np.array([4.0, 9.0])) == pytest.approx(20 * (10.0 + 4.0) / 2)
+    # Two of three arrive at step 5, the third at 40: 5 steps at 4 + 3 (all three's half share of 6),
+    # 0 steps between the two arrivals, 35 steps at 8 + 1 (the last one's third of the half share).
+    got = explore._en_route(10.0, np.array([5.0, 5.0, 40.0]), np.array([4.0, 6.0, 8.0, 12.0]))
+    assert got == pytest.approx(5 * 7.0 + 0 * (6.0 + 2.0) + 35 * 9.0)
+    assert explore._en_route(10.0, np.zeros(0), np.array([10.0])) == 0.0
+
+
+def test_a_journey_that_pays_robot_by_robot_is_taken_though_the_slowest_arrives_late(monkeypatch: pytest.MonkeyPatch) -> None:
+    """40 steps before the end, a placement in which one robot of a huddle arrives in 14 steps and another in
+    38 is worth the journey: counting the team as seeing only halfway until the slowest arrives, it was not."""
+    opt, _, _ = _huddle()
+    x = np.array([[5.0, 5.0], [5.8, 5.0], [5.4, 5.6]])
+    offered = np.array([[5.0, 5.0], [8.5, 5.0], [5.4, 15.0]])
+    opt.targets = x.copy()
+    opt._sweeping = False
+    monkeypatch.setattr(opt, "_place", lambda cand, masks, values, block, trav, sep, starts, *a, **k: [offered.copy() for _ in starts])
+    monkeypatch.setattr(opt, "_relocations", lambda *a, **k: [])
+    opt._plan(x, opt.mission.separation, step=opt.horizon - 40)
+    np.testing.assert_allclose(opt.targets, offered)
+    # With 15 steps left the slowest robot could not arrive in time to pay for leaving: the team stays.
+    opt.targets = x.copy()
+    opt._plan(x, opt.mission.separation, step=opt.horizon - 15)
+    np.testing.assert_allclose(opt.targets, x)
