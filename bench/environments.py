@@ -1,8 +1,9 @@
 """Benchmark environments: the generated families (:mod:`swarm.app.generate`) and their seed splits.
 
-``TUNE_SEEDS`` are the environments a method may be tuned on; ``TEST_SEEDS``
-are held out (8 per family, 24 in all) and are only run for the final figures.
-``python -m bench.environments`` draws the tuning environments into
+``TUNE_SEEDS`` are the environments a method may be tuned on (0-4 from the
+start, 5-9 added once 0-4 were nearly all met); ``TEST_SEEDS`` are held out (8
+per family, 24 in all) and are only run for the final figures.
+``python -m bench.environments`` draws the first five tuning seeds into
 bench/results/environments.png.
 """
 
@@ -16,7 +17,7 @@ from swarm.domain.scenario import Scenario
 
 __all__ = ["FAMILIES", "TEST_SEEDS", "TUNE_SEEDS", "environments", "families", "gallery", "generate", "generate_toml"]
 
-TUNE_SEEDS = range(5)
+TUNE_SEEDS = range(10)
 TEST_SEEDS = range(100, 108)
 
 
@@ -47,7 +48,7 @@ def _draw(ax, sc: Scenario) -> None:  # type: ignore[no-untyped-def]
     ax.set_title(f"{sc.name}: {len(sc.robots)} robots, {area:.0f} m², disks {ratio:.0%}", fontsize=7)
 
 
-def gallery(out: str | Path = "bench/results/environments.png", *, seeds: range = TUNE_SEEDS) -> Path:
+def gallery(out: str | Path = "bench/results/environments.png", *, seeds: range = range(5)) -> Path:
     """A PNG with one panel per (family, tuning seed): walls, starts (red) and their ranges (blue)."""
     import matplotlib
 

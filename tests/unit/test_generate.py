@@ -83,9 +83,9 @@ def test_unknown_family_is_refused() -> None:
 
 def test_families_and_seed_splits() -> None:
     assert families() == FAMILIES == ("office", "hall", "building")
-    assert list(TUNE_SEEDS) == [0, 1, 2, 3, 4] and list(TEST_SEEDS) == list(range(100, 108))
+    assert list(TUNE_SEEDS) == list(range(10)) and list(TEST_SEEDS) == list(range(100, 108))
     assert not set(TUNE_SEEDS) & set(TEST_SEEDS)
-    assert len(environments("test")) == 24 and len(environments("tune")) == 15
+    assert len(environments("test")) == 24 and len(environments("tune")) == 30
 
 
 def test_cli_writes_the_generated_toml(tmp_path, capsys) -> None:
