@@ -466,3 +466,27 @@ def test_a_journey_that_pays_robot_by_robot_is_taken_though_the_slowest_arrives_
     opt.targets = x.copy()
     opt._plan(x, opt.mission.separation, step=opt.horizon - 15)
     np.testing.assert_allclose(opt.targets, x)
+
+
+def test_a_relocation_swaps_robots_of_different_ranges_when_the_longer_range_is_wasted_in_a_corner() -> None:
+    """With no candidate a single robot could move to (the candidates are where the robots stand), the only
+    relocation is a swap: the 2.5 m robot out of the corner that clips its view, a 2 m one into it."""
+    opt, _, p = _huddle()
+    x = np.array([[15.0, 5.0], [6.0, 6.0], [0.8, 0.8]])  # ranges 2, 2, 2.5
+    m = opt.map
+    trav = opt._traversable(x)
+    ry, rx, _ = m.cell(x)
+    p.update(
+        trav=trav,
+        reach=[explore._geodesic(trav, (int(iy), int(ix))) * m.h for iy, ix in zip(ry, rx)],
+        cand=x.copy(),
+        masks={r: rays.masks(m, m.wall, x) for r, rays in opt._rays.items()},
+    )
+    out = opt._relocations(x, left=400, **p)  # type: ignore[arg-type]
+    assert out, "no swap proposed"
+    first = out[0]
+    assert np.hypot(*(first[2] - x[1])) < 0.75  # the longer range where the nearer 2 m robot stood
+    assert np.hypot(*(first[1] - x[2])) < 1.0  # that robot in the corner (pattern moves may ease it out a little)
+    assert np.hypot(*(first[0] - x[0])) < 0.75
+    idx = [0, 1, 2]
+    assert opt._score_of(first, idx, p["values"], p["block"]) > opt._score_of(x, idx, p["values"], p["block"]) * 1.1  # type: ignore[arg-type]
