@@ -44,7 +44,7 @@ from robot_agent.distributed import DistributedPlanner, used_of
 from swarm.domain.clock import Clock, SystemClock
 from swarm.domain.errors import ProtocolError
 from transport import keys
-from transport.bus import Bus, Closeable
+from transport.bus import Bus, Closeable, Reopenable
 from transport.inbox import Drops, Inbox
 from transport.messages import Decision, Event, RobotState, Targets
 from transport.presence import wait_for_departure, wait_for_roles
@@ -166,8 +166,8 @@ class PeerAgent:
     def _check_hearing(self, k: int) -> None:
         """After a silence from every neighbour, listen again (module docstring); a no-op for a team of one.
 
-        On a bus that can open a new session (``reopen``) and tell whether it has a
-        link (``linked``), that is what it does, once it has had a link for a
+        On a bus that can open a new session and tell whether it has a link
+        (:class:`~transport.bus.Reopenable`), that is what it does, once it has had a link for a
         second (the old session may still come back by itself); on any other bus
         it declares its subscriptions again.
         """
@@ -177,17 +177,16 @@ class PeerAgent:
         quiet = max(self.listen_again, 2 * self.age_bound()) * min(2**self._relistened, _REOPEN_BACKOFF)
         if now - self._heard_any <= quiet:
             return
-        reopen, linked = getattr(self.bus, "reopen", None), getattr(self.bus, "linked", None)
         how = "subscriptions declared again"
-        if reopen is not None and linked is not None:
-            if not linked():
+        if isinstance(self.bus, Reopenable):
+            if not self.bus.linked():
                 self._linked_since = None
                 return  # cut off: nothing to do until the link is back
             if self._linked_since is None:
                 self._linked_since = now
             if now - self._linked_since < _LINK_GRACE:
                 return
-            if reopen():
+            if self.bus.reopen():
                 how = "Zenoh session opened again"
             else:
                 self._listen()

@@ -9,9 +9,9 @@ from __future__ import annotations
 
 import threading
 from collections.abc import Callable
-from typing import Protocol
+from typing import Protocol, runtime_checkable
 
-__all__ = ["Bus", "Closeable", "MemoryBus", "key_matches", "Callback", "LivenessCallback"]
+__all__ = ["Bus", "Closeable", "MemoryBus", "Reopenable", "key_matches", "Callback", "LivenessCallback"]
 
 Callback = Callable[[str, bytes], None]  # (key, payload)
 LivenessCallback = Callable[[str, bool], None]  # (key, alive?)
@@ -36,6 +36,19 @@ class Bus(Protocol):
         ...
 
     def close(self) -> None: ...
+
+
+@runtime_checkable
+class Reopenable(Protocol):
+    """A bus that can tell whether its session has a link and open a new session (``ZenohBus``)."""
+
+    def linked(self) -> bool:
+        """Whether the session has a link to a router or peer now."""
+        ...
+
+    def reopen(self) -> bool:
+        """Open a new session with every open subscription and token declared on it; False if it could not."""
+        ...
 
 
 def key_matches(expr: str, key: str) -> bool:

@@ -8,7 +8,7 @@ import pytest
 
 from swarm.domain.errors import SwarmError
 from transport import keys
-from transport.bus import MemoryBus
+from transport.bus import MemoryBus, Reopenable
 from transport.presence import wait_for_roles
 
 
@@ -141,3 +141,11 @@ def test_reopen_keeps_the_session_when_it_has_no_link() -> None:
         before = bus.session
         assert not bus.reopen()
         assert bus.session is before
+
+
+def test_the_zenoh_bus_is_one_a_peer_agent_may_reopen_and_the_memory_bus_is_not() -> None:
+    """PeerAgent._check_hearing opens a new session only on a Reopenable bus, else it subscribes again."""
+    from transport.zenoh_bus import ZenohBus
+
+    assert issubclass(ZenohBus, Reopenable)
+    assert not issubclass(MemoryBus, Reopenable)
