@@ -132,7 +132,9 @@ def check_distributed(rec: Recording, log: RunLog) -> CheckResult:
                 planner = DistributedPlanner(mission, rid, lag=d.lag)
             own = log.states.get(k, {}).get(rid)
             if own is None:
-                return CheckResult(n, f"robot {rid}, step {k}: its decision is recorded but not its state", unit="decisions")
+                return CheckResult(
+                    n, f"robot {rid}, step {k}: its decision is recorded but not its state (lost on the way: cut off or frozen while it sent it), so from step {k} on its decisions cannot be re-derived", unit="decisions"
+                )  # fmt: skip
             neighbours = {}
             for j, s in d.used:
                 st = log.states.get(s, {}).get(j)

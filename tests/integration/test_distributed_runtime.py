@@ -168,7 +168,8 @@ def test_a_frozen_robot_is_aged_out_and_on_waking_takes_up_the_teams_pace(cli, s
     woke = min(k for k in log.decisions["r5"] if k >= stale[0].step)
     assert any(len(log.decisions["r5"][k].used) == 7 for k in range(woke, woke + 20) if k in log.decisions["r5"])  # it hears everyone again
     check = cli.run("replay", str(swarm.mcap_path), "--check", timeout=300)
-    # Waking, r5 may decide a few steps before its link is back: those are lost, and the
-    # check says so by name rather than passing or failing on something else.
-    lost = "robot r5: its decisions of steps "
-    assert check.returncode == 0 or (lost in check.stdout and "cannot be re-derived" in check.stdout), check.stdout + check.stderr
+    # Waking, r5 may decide a few steps before its link is back, or find a state it sent as it
+    # was stopped never arrived: those are lost, and the check says so by name rather than
+    # passing or failing on something else.
+    lost = ("robot r5: its decisions of steps ", "robot r5, step ")
+    assert check.returncode == 0 or (any(m in check.stdout for m in lost) and "cannot be re-derived" in check.stdout), check.stdout + check.stderr

@@ -142,6 +142,12 @@ def test_lockstep_peers_and_their_monitor_over_the_memory_bus_are_simulate_distr
     bad = check_distributed(rec, log)  # type: ignore[arg-type]
     assert bad.mismatch is not None and bad.mismatch.startswith("robot r2: its decisions of steps 10-11 are not recorded"), bad.mismatch
 
+    # A robot's own state missing (lost while it was frozen, say) though its decision was recorded.
+    del log.states[3]["r1"]
+    bad = check_distributed(rec, log)  # type: ignore[arg-type]
+    assert bad.mismatch is not None and bad.mismatch.startswith("robot r1, step 3: its decision is recorded but not its state"), bad.mismatch
+    assert "cannot be re-derived" in bad.mismatch
+
 
 def test_with_a_communication_radius_robots_use_only_the_near_ones_and_peers_still_equal_the_simulation() -> None:
     sc = load_scenario("obstacles4").replace(algorithm="cao", iterations=60, seed=3)
