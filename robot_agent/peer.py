@@ -285,6 +285,7 @@ class PeerAgent:
             del steps[min(steps)]
         self._heard_at[rid] = self._heard_any = time.monotonic()
         self._relistened = 0
+        self._linked_since = None  # the silence is over: the next one waits out its own grace
         self._aged.discard(rid)
 
     def _near(self, rid: str, own: RobotState, k: int) -> bool:

@@ -354,3 +354,43 @@ def test_a_robot_that_waited_long_for_its_team_at_start_up_does_not_take_that_fo
         assert not t.is_alive()
     assert all(a.steps_done == sc.optimizer.iterations - 1 for a in agents)
     assert [e.detail for e in events if e.kind == "waiting"] == []
+
+
+class _LinkedBus(MemoryBus):
+    """A memory bus that always has a link and counts the new sessions asked of it (a Reopenable)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.reopened = 0
+
+    def linked(self) -> bool:
+        return True
+
+    def reopen(self) -> bool:
+        self.reopened += 1
+        return True
+
+
+def test_a_silence_that_ends_in_its_grace_leaves_the_next_one_a_grace_of_its_own() -> None:
+    """Heard again while the link grace runs, a robot starts the next silence's grace afresh rather than reopen at once."""
+    import time
+
+    from robot_agent.peer import _LINK_GRACE
+
+    sc = load_scenario("convex").replace(algorithm="cao", iterations=10, seed=4)
+    bus = _LinkedBus()
+    agent = PeerAgent(
+        make_robot(sc, 0, sc.world(), clock=FakeClock()), DistributedPlanner(sc.mission(), "r1"), bus, run="t", team=sc.ids,
+        iterations=10, wait_for=(), listen_again=0.1,
+    )  # fmt: skip
+    agent._heard_any = time.monotonic() - 10  # a silence: the grace starts, no new session yet
+    agent._check_hearing(3)
+    assert bus.reopened == 0
+    agent._take(("state", ("swarm/t/robot/r2/state", _state("r2", 3, (1.0, 1.0)).to_msgpack())))  # heard again
+    time.sleep(_LINK_GRACE + 0.1)
+    agent._heard_any = time.monotonic() - 10  # a new silence, longer ago than a grace after the first began
+    agent._check_hearing(4)
+    assert bus.reopened == 0
+    time.sleep(_LINK_GRACE + 0.1)
+    agent._check_hearing(5)  # its own grace over: now a new session
+    assert bus.reopened == 1
