@@ -7,6 +7,22 @@ as a fraction of the free area. The team's J is the sum of those shares plus
 what several robots see at once, so a robot that grows its share grows J by
 as much; only the neighbours whose polygons meet its own take part.
 
+A robot that has settled (its last 30 positions within 0.5 m of their mean)
+sits in an optimum of its own share given its neighbours: a block-coordinate
+optimum of J, which the team as a whole may still be far from. Now and then
+(odds of 1 in 20 a step) it makes a *trip*: it drives straight to a point it
+sees, 1-3 m away, picked at random, and stays there if it and its neighbours
+now see more together than they did as it set out, by any amount (else it
+drives straight back). Both legs run along one segment inside the polygon it
+set out from, so no map is needed. Measured on the 65 tuning maps (built-ins,
+seeds 0-19 of each family, run seed 1, 500 steps): J at step 500 up by a mean
+4.5% (36 up, 7 down by more than 0.5%). Two variants did worse: staying only
+on a gain of 0.1% of the free area (mean 3.9%; obstacles3 lost 17%, its r2
+sent back from the first metres of a long climb CAO would have made), and
+comparing the robot's own share there with that of the place it left,
+measured again against the neighbours (3.0%). Larger teams, whose robots do
+not re-measure their window, make no trips (not measured there).
+
 Its feasibility rule is its own sensing: a candidate must lie inside its
 polygon shrunk by the body radius, and keep the separation plus a margin from
 every neighbour's reported position, the margin being how far that neighbour
@@ -30,6 +46,7 @@ import numpy as np
 from swarm.domain.feasibility import Feasibility
 from swarm.domain.geometry import own_share, union_area
 from swarm.domain.optimizer import Optimizer, make_optimizer
+from swarm.domain.rng import stream
 from swarm.domain.scenario import Mission
 from transport.messages import RobotState
 
@@ -82,8 +99,24 @@ class NeighbourFeasibility(Feasibility):
         return ok
 
 
-#: Largest team whose robots re-measure their CAO window (see DistributedPlanner._restate).
+#: Largest team whose robots re-measure their CAO window (see DistributedPlanner._restate) and make trips.
 RESTATE_MAX = 8
+_SETTLED_STEPS = 30  # a robot whose last this many positions ...
+_SETTLED_SPREAD = 0.5  # ... lie within this many metres of their mean has settled
+_TRIP_ODDS = 1 / 20  # chance, each settled step, that it sets out
+_TRIP_REACH = (1.0, 3.0)  # metres: how far a trip goes, at least and at most
+_TRIP_PATIENCE = 5  # steps a leg may take beyond its length in max_steps (blocked by a neighbour)
+_TRIP_GAIN = 0.0  # what a trip must add to the neighbourhood's coverage (fraction of the free area) for the robot to stay
+
+
+@dataclasses.dataclass
+class _Trip:
+    home: np.ndarray  # (2,) where the robot set out from, metres
+    covered: float  # what it and its neighbours saw together as it set out, fraction of the free area
+    dest: np.ndarray  # (2,) the point it drives to
+    legs: int  # steps a leg takes at max_step
+    since: int  # step the present leg began
+    back: bool = False
 
 
 class DistributedPlanner:
@@ -104,6 +137,8 @@ class DistributedPlanner:
         self.optimizer: Optimizer = make_optimizer(self.mission)
         # This robot's own states in the optimizer's window: what it saw from where.
         self._seen: list[RobotState] = []
+        self._trail: list[np.ndarray] = []  # its last positions, while no trip is under way
+        self._trip: _Trip | None = None
 
     def margin(self, step: int, neighbour_step: int) -> float:
         """How far a neighbour whose state is of ``neighbour_step`` may drive before our move of ``step`` ends, metres."""
@@ -120,10 +155,54 @@ class DistributedPlanner:
         keep = np.array([self.mission.separation + self.margin(step, n.step) for n in used], dtype=float)
         feasible = NeighbourFeasibility(own.polygon, self.mission, others, keep)
         self.optimizer.observe(step, x, J)
-        self._restate(own, used)
-        return feasible.limit(x, self.optimizer.propose(step, x, feasible))[0], J
+        restating = self._restate(own, used)
+        trip = self._trip_step(step, own, used, J) if restating else None
+        wanted = trip[None] if trip is not None else self.optimizer.propose(step, x, feasible)
+        return feasible.limit(x, wanted)[0], J
 
-    def _restate(self, own: RobotState, used: list[RobotState]) -> None:
+    def _trip_step(self, step: int, own: RobotState, used: list[RobotState], J: float) -> np.ndarray | None:
+        """(2,) where a trip (module docstring) takes this robot now, or None: the optimizer decides."""
+        x = np.asarray(own.pose, dtype=float)
+        trip = self._trip
+        if trip is not None:
+            there = trip.home if trip.back else trip.dest
+            if math.dist(x, there) > 0.5 * self.mission.max_step and step - trip.since < trip.legs + _TRIP_PATIENCE:
+                return there
+            if trip.back or self._covered(own, used) > trip.covered + _TRIP_GAIN:
+                self._trip = None  # home again, or a better place found: the optimizer takes over from here
+                self._trail.clear()
+                return None
+            trip.back, trip.since = True, step
+            return trip.home
+        self._trail.append(x)
+        del self._trail[:-_SETTLED_STEPS]
+        if len(self._trail) < _SETTLED_STEPS or np.max(np.hypot(*(np.array(self._trail) - np.mean(self._trail, axis=0)).T)) > _SETTLED_SPREAD:
+            return None
+        lo, hi = _TRIP_REACH
+        legs = math.ceil(hi / self.mission.max_step)
+        if step + 2 * (legs + _TRIP_PATIENCE) >= self.mission.optimizer.iterations - 1:
+            return None  # no time to come back before the end
+        rng = stream(self.mission.seed, "trips", robot=self.robot_id, step=step)
+        if rng.random() >= _TRIP_ODDS or len(own.polygon) < 3:
+            return None
+        # Points it sees: its polygon's vertices, pulled back from the edge by the body and a margin.
+        v = np.asarray(own.polygon, dtype=float) - x
+        d = np.hypot(v[:, 0], v[:, 1])
+        reach = np.minimum(d - self.mission.radius - 0.1, hi)
+        ok = np.flatnonzero(reach >= lo)
+        if not len(ok):
+            return None
+        i = int(ok[rng.integers(len(ok))])
+        dest = x + v[i] * (reach[i] / d[i])
+        self._trip = _Trip(home=x, covered=self._covered(own, used), dest=dest, legs=math.ceil(reach[i] / self.mission.max_step), since=step)
+        return dest
+
+    def _covered(self, own: RobotState, used: list[RobotState]) -> float:
+        """What this robot and the neighbours used see together, as a fraction of the free area."""
+        states = [s for s in (own, *used) if len(s.polygon) >= 3]
+        return union_area([s.polygon for s in states], [s.pose for s in states]) / self.mission.free_area
+
+    def _restate(self, own: RobotState, used: list[RobotState]) -> bool:
         """Measure the optimizer's window again against the neighbours as they are now.
 
         A robot's share depends on where its neighbours are, and they move: the
@@ -135,16 +214,17 @@ class DistributedPlanner:
         (``Js``, aligned with its positions ``xs``). It costs L + T_h unions of the
         neighbourhood a step, so in a team of more than ``RESTATE_MAX`` robots the
         shares stand as measured (16 clustered robots took 23 ms a robot step with
-        it, and a 64-robot simulation of 500 steps 26 minutes).
+        it, and a 64-robot simulation of 500 steps 26 minutes). Returns whether
+        it re-measures (CAO in a small team): only then are trips made.
         """
         Js = getattr(self.optimizer, "Js", None)  # CAO's window of measured J, newest last
         if not isinstance(Js, list) or self.team > RESTATE_MAX:
-            return
+            return False
         self._seen.append(own)
         del self._seen[: -len(Js)]
         past = self._seen[:-1]
         if not past:
-            return
+            return True
         # The neighbours that reach any of these polygons, and their union, once for all.
         lo = np.min([s.polygon.min(axis=0) for s in past if len(s.polygon)] or [np.zeros(2)], axis=0)
         hi = np.max([s.polygon.max(axis=0) for s in past if len(s.polygon)] or [np.zeros(2)], axis=0)
@@ -155,6 +235,7 @@ class DistributedPlanner:
         Js[len(Js) - len(self._seen) : -1] = [
             max(union_area([s.polygon, *polys], [s.pose, *poses]) - covered, 0.0) / area if len(s.polygon) >= 3 else 0.0 for s in past
         ]
+        return True
 
 
 def used_of(neighbours: Mapping[str, RobotState]) -> tuple[tuple[str, int], ...]:

@@ -21,6 +21,7 @@ Purposes used by the project (documented here so none collide):
 ``"baseline"``     the naive baseline's perturbations, per robot per step
 ``"oracle"``       the offline oracle's restarts (bench.oracle), per restart as ``step``
 ``"explore"``      the explore controller's sidestep when a robot is stuck, per robot per step
+``"trips"``        a distributed robot's trips away from where it settled, per robot per step
 
 A third-party optimizer (a plug-in, see :mod:`swarm.domain.plugins`) names its
 own purposes ``"<its package>:<what>"``, e.g. ``"swarm_hillclimb:moves"``, so
@@ -35,7 +36,7 @@ import numpy as np
 
 __all__ = ["stream", "PURPOSES"]
 
-PURPOSES = ("regressor", "candidates", "spsa", "pose_noise", "range_noise", "baseline", "oracle", "explore")
+PURPOSES = ("regressor", "candidates", "spsa", "pose_noise", "range_noise", "baseline", "oracle", "explore", "trips")
 
 
 def _word(text: str) -> int:

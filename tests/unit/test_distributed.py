@@ -394,3 +394,62 @@ def test_a_silence_that_ends_in_its_grace_leaves_the_next_one_a_grace_of_its_own
     time.sleep(_LINK_GRACE + 0.1)
     agent._check_hearing(5)  # its own grace over: now a new session
     assert bus.reopened == 1
+
+
+def _drive_alone(share_side: Any, steps: int, seed: int = 3) -> tuple[DistributedPlanner, list[np.ndarray], list[bool]]:
+    """A robot alone, its polygon a square about it whose side is ``share_side(pose)``; it goes where it decides."""
+    sc = load_scenario("convex").replace(algorithm="cao", iterations=10_000, seed=seed)
+    planner = DistributedPlanner(sc.mission(), "r1", lag=0)
+    x = np.array([5.0, 5.0])
+    path, tripping = [x], []
+    for k in range(steps):
+        half = share_side(x) / 2
+        square = x + np.array([[-half, -half], [half, -half], [half, half], [-half, half]])
+        x, _ = planner.plan(k, _state("r1", k, (float(x[0]), float(x[1])), square), {})
+        path.append(x)
+        tripping.append(planner._trip is not None)
+    return planner, path, tripping
+
+
+def test_a_settled_robot_trips_out_and_comes_back_when_the_place_it_left_was_better() -> None:
+    home = np.array([5.0, 5.0])
+    planner, path, tripping = _drive_alone(lambda p: 3.0 - 0.5 * min(float(np.hypot(*(p - home))), 1.5), 400)
+    trips = [k for k in range(1, len(tripping)) if tripping[k] and not tripping[k - 1]]
+    assert trips, "it never set out"
+    k = trips[0]
+    far = max(float(np.hypot(*(p - path[k]))) for p in path[k : k + 30])
+    assert 0.9 <= far <= 3.0 + 1e-9  # a trip of 1-3 m
+    end = next(j for j in range(k, len(tripping)) if not tripping[j])
+    assert np.hypot(*(path[end] - path[k])) <= planner.mission.max_step  # and back where it set out from
+
+
+def test_a_robot_that_finds_a_better_place_on_its_trip_stays_there() -> None:
+    home = np.array([5.0, 5.0])
+    planner, path, tripping = _drive_alone(lambda p: 3.0 - 0.8 * float(np.hypot(*(p - home))) if np.hypot(*(p - home)) < 1.0 else 4.0, 400)
+    trips = [k for k in range(1, len(tripping)) if tripping[k] and not tripping[k - 1]]
+    assert trips, "it never set out"
+    k = trips[0]
+    assert np.hypot(*(path[k] - home)) < 0.5  # it had settled at the peak of the inner square
+    end = next(j for j in range(k, len(tripping)) if not tripping[j])
+    assert np.hypot(*(path[end] - path[k])) >= 0.9  # it stayed away: the square there is bigger
+    assert np.hypot(*(path[-1] - home)) >= 0.9
+
+
+def test_trips_are_re_derived_by_the_check_like_every_other_decision(monkeypatch: pytest.MonkeyPatch) -> None:
+    trips: list[int] = []
+    trip_step = DistributedPlanner._trip_step
+
+    def counted(self: DistributedPlanner, step: int, own: RobotState, used: list[RobotState], J: float) -> Any:
+        out = trip_step(self, step, own, used, J)
+        trips.append(out is not None)
+        return out
+
+    monkeypatch.setattr(DistributedPlanner, "_trip_step", counted)
+    sc = load_scenario("obstacles3").replace(algorithm="cao", iterations=200, seed=1)
+    J, seen = _run_over_memory_bus(sc)
+    assert sum(trips) >= 10, "no trip made: the check below would not cover them"
+    monkeypatch.setattr(DistributedPlanner, "_trip_step", trip_step)
+    assert J == simulate_distributed(sc).J
+    rec = SimpleNamespace(path="memory", metadata={"scenario": {"toml": sc.text}, "run": {"seed": "1", "algorithm": "cao", "iterations": "200"}})
+    result = check_distributed(rec, _log_of(seen))  # type: ignore[arg-type]
+    assert result.ok and result.verified == 3 * 199, result.mismatch
