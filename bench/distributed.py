@@ -3,7 +3,8 @@
 Two parts, one report (``distributed.json``, ``distributed.md``, ``distributed.png``):
 
 * quality, in this machine's worker processes, deterministic and noiseless:
-  ``simulate_distributed`` (each robot runs CAO on its own share, what
+  ``simulate_distributed`` (each robot runs CAO on its own share, with trips
+  out of a settled place in teams of at most 8: what
   ``swarm run --distributed --lockstep`` does bit for bit) against
   ``simulate`` with the coordinator's CAO and with ``explore`` (the project's
   default and strongest centralized controller), on the 29 environments of the
@@ -464,8 +465,8 @@ def markdown(results: dict[str, Any]) -> str:
         f"in {results['wall_s']:.0f} s wall ({results['cpu_s']:.0f} s of CPU in the simulations, {results['workers']} worker processes); "
         "written by bench/distributed.py from distributed.json, do not edit.",
         "",
-        f"Quality: noiseless in-process simulations, {K} steps; `{DISTRIBUTED}` is `simulate_distributed` (every robot runs CAO on its own share, "
-        f"neighbours within the communication radius, {radius}; bit-identical to `swarm run --distributed --lockstep`), `cao` and `explore` are "
+        f"Quality: noiseless in-process simulations, {K} steps; `{DISTRIBUTED}` is `simulate_distributed` (every robot runs CAO on its own share and, in teams of at most 8, "
+        f"makes trips out of a place it has settled in; neighbours within the communication radius, {radius}; bit-identical to `swarm run --distributed --lockstep`), `cao` and `explore` are "
         f"`simulate` with the coordinator's optimizer. {len(st['environments'])} environments with seeds {', '.join(map(str, st['seeds']))}; "
         f"teams of {', '.join(map(str, st['teams']))} robots ({st['team_map']}) with seed {st['team_seed']}; explore on teams of at most "
         f"{st['explore_max_robots']} robots. Step n is the n-th iteration (after n - 1 moves). A ratio is distributed J / centralized J of the same seed.",

@@ -15,9 +15,10 @@ sees, 1-3 m away, picked at random, and stays there if it and its neighbours
 now see more together than they did as it set out, by any amount (else it
 drives straight back). Both legs run along one segment inside the polygon it
 set out from, so no map is needed. Measured on the 65 tuning maps (built-ins,
-seeds 0-19 of each family, run seed 1, 500 steps): J at step 500 up by a mean
-4.5% (36 up, 7 down by more than 0.5%). Two variants did worse: staying only
-on a gain of 0.1% of the free area (mean 3.9%; obstacles3 lost 17%, its r2
+seeds 0-19 of each family, never 100-107; 500 steps): J at step 500 up by a mean 4.5% with
+run seed 1 and 6.1% with seed 2 (36 up and 7 down by more than 0.5% in
+each). Two variants did worse on seed 1: staying only on a gain of 0.1% of
+the free area (mean 3.9%; obstacles3 lost 17%, its r2
 sent back from the first metres of a long climb CAO would have made), and
 comparing the robot's own share there with that of the place it left,
 measured again against the neighbours (3.0%). Larger teams, whose robots do
@@ -156,11 +157,11 @@ class DistributedPlanner:
         feasible = NeighbourFeasibility(own.polygon, self.mission, others, keep)
         self.optimizer.observe(step, x, J)
         restating = self._restate(own, used)
-        trip = self._trip_step(step, own, used, J) if restating else None
+        trip = self._trip_step(step, own, used) if restating else None
         wanted = trip[None] if trip is not None else self.optimizer.propose(step, x, feasible)
         return feasible.limit(x, wanted)[0], J
 
-    def _trip_step(self, step: int, own: RobotState, used: list[RobotState], J: float) -> np.ndarray | None:
+    def _trip_step(self, step: int, own: RobotState, used: list[RobotState]) -> np.ndarray | None:
         """(2,) where a trip (module docstring) takes this robot now, or None: the optimizer decides."""
         x = np.asarray(own.pose, dtype=float)
         trip = self._trip

@@ -439,8 +439,8 @@ def test_trips_are_re_derived_by_the_check_like_every_other_decision(monkeypatch
     trips: list[int] = []
     trip_step = DistributedPlanner._trip_step
 
-    def counted(self: DistributedPlanner, step: int, own: RobotState, used: list[RobotState], J: float) -> Any:
-        out = trip_step(self, step, own, used, J)
+    def counted(self: DistributedPlanner, step: int, own: RobotState, used: list[RobotState]) -> Any:
+        out = trip_step(self, step, own, used)
         trips.append(out is not None)
         return out
 
