@@ -736,8 +736,8 @@ class Explorer:
             if not np.all(m.cell(t)[2]):
                 return -np.inf
             # While travelling: robots within _STAY of their target keep their view; each of
-            # the others adds its target's view when it arrives, and until then the team sees
-            # halfway between what it sees now (known cells) and what the robots staying see.
+            # the others adds its target's view when it arrives, and until then sees half its
+            # share of what the team sees now (known cells; _en_route).
             # A journey pays only if it arrives early enough for the gain to outweigh what is
             # left behind.
             d, di = self._travel(x, t, reach, detour=True)

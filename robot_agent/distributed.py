@@ -45,7 +45,7 @@ from collections.abc import Mapping
 import numpy as np
 
 from swarm.domain.feasibility import Feasibility
-from swarm.domain.geometry import own_share, union_area
+from swarm.domain.geometry import coverage, own_share, union_area
 from swarm.domain.optimizer import Optimizer, make_optimizer
 from swarm.domain.rng import stream
 from swarm.domain.scenario import Mission
@@ -138,6 +138,8 @@ class DistributedPlanner:
         self.optimizer: Optimizer = make_optimizer(self.mission)
         # This robot's own states in the optimizer's window: what it saw from where.
         self._seen: list[RobotState] = []
+        # Whether it re-measures that window and makes trips: CAO (the one with a window of J) in a small team.
+        self.restating = isinstance(getattr(self.optimizer, "Js", None), list) and self.team <= RESTATE_MAX
         self._trail: list[np.ndarray] = []  # its last positions, while no trip is under way
         self._trip: _Trip | None = None
 
@@ -156,8 +158,8 @@ class DistributedPlanner:
         keep = np.array([self.mission.separation + self.margin(step, n.step) for n in used], dtype=float)
         feasible = NeighbourFeasibility(own.polygon, self.mission, others, keep)
         self.optimizer.observe(step, x, J)
-        restating = self._restate(own, used)
-        trip = self._trip_step(step, own, used) if restating else None
+        self._restate(own, used)
+        trip = self._trip_step(step, own, used) if self.restating else None
         wanted = trip[None] if trip is not None else self.optimizer.propose(step, x, feasible)
         return feasible.limit(x, wanted)[0], J
 
@@ -201,9 +203,9 @@ class DistributedPlanner:
     def _covered(self, own: RobotState, used: list[RobotState]) -> float:
         """What this robot and the neighbours used see together, as a fraction of the free area."""
         states = [s for s in (own, *used) if len(s.polygon) >= 3]
-        return union_area([s.polygon for s in states], [s.pose for s in states]) / self.mission.free_area
+        return coverage([s.polygon for s in states], self.mission.free_area, [s.pose for s in states])
 
-    def _restate(self, own: RobotState, used: list[RobotState]) -> bool:
+    def _restate(self, own: RobotState, used: list[RobotState]) -> None:
         """Measure the optimizer's window again against the neighbours as they are now.
 
         A robot's share depends on where its neighbours are, and they move: the
@@ -215,17 +217,16 @@ class DistributedPlanner:
         (``Js``, aligned with its positions ``xs``). It costs L + T_h unions of the
         neighbourhood a step, so in a team of more than ``RESTATE_MAX`` robots the
         shares stand as measured (16 clustered robots took 23 ms a robot step with
-        it, and a 64-robot simulation of 500 steps 26 minutes). Returns whether
-        it re-measures (CAO in a small team): only then are trips made.
+        it, and a 64-robot simulation of 500 steps 26 minutes): see ``restating``.
         """
-        Js = getattr(self.optimizer, "Js", None)  # CAO's window of measured J, newest last
-        if not isinstance(Js, list) or self.team > RESTATE_MAX:
-            return False
+        if not self.restating:
+            return
+        Js: list[float] = self.optimizer.Js  # type: ignore[attr-defined]  # CAO's window of measured J, newest last
         self._seen.append(own)
         del self._seen[: -len(Js)]
         past = self._seen[:-1]
         if not past:
-            return True
+            return
         # The neighbours that reach any of these polygons, and their union, once for all.
         lo = np.min([s.polygon.min(axis=0) for s in past if len(s.polygon)] or [np.zeros(2)], axis=0)
         hi = np.max([s.polygon.max(axis=0) for s in past if len(s.polygon)] or [np.zeros(2)], axis=0)
@@ -236,7 +237,6 @@ class DistributedPlanner:
         Js[len(Js) - len(self._seen) : -1] = [
             max(union_area([s.polygon, *polys], [s.pose, *poses]) - covered, 0.0) / area if len(s.polygon) >= 3 else 0.0 for s in past
         ]
-        return True
 
 
 def used_of(neighbours: Mapping[str, RobotState]) -> tuple[tuple[str, int], ...]:
