@@ -10,6 +10,7 @@ import argparse
 import faulthandler
 import json
 import os
+import signal
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -237,6 +238,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     # A process that dies in native code (the kernels, zenoh, GEOS) says where in its log.
     if not faulthandler.is_enabled():
         faulthandler.enable()
+    if hasattr(signal, "SIGUSR1"):
+        # A process that seems stuck says where: ``kill -USR1 PID`` prints every thread's stack to stderr.
+        faulthandler.register(signal.SIGUSR1, all_threads=True, chain=False)
     parser = build_parser()
     args = parser.parse_args(argv)
     try:

@@ -79,7 +79,12 @@ def test_ctrl_c_stops_every_process(cli, tmp_path):
     children = [int(p) for p in subprocess.run(["pgrep", "-P", str(proc.pid)], capture_output=True, text=True).stdout.split()]
     assert len(children) == 6
     os.killpg(proc.pid, signal.SIGINT)  # what a terminal's Ctrl-C does to the foreground job
-    proc.wait(60)
+    try:
+        proc.wait(60)
+    except subprocess.TimeoutExpired:
+        os.kill(proc.pid, signal.SIGUSR1)  # every thread's stack, to say where it hangs
+        time.sleep(2.0)
+        pytest.fail(f"the launcher did not exit within 60 s of SIGINT; its stderr:\n{proc.stderr}")
     assert proc.returncode == 130, proc.stderr
     assert "Traceback" not in proc.stderr
     wait_until(lambda: not any(pid_alive(p) for p in children), 10, "children to be gone")
