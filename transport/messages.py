@@ -219,16 +219,11 @@ class Targets:
         targets = _points(_field(obj, "targets", list), "targets", MAX_ROBOTS)
         if len(targets) != len(ids):
             raise ProtocolError("bad_shape", f"{len(targets)} targets for {len(ids)} robots")
-        J = _field(obj, "J", (float, int))
-        if not math.isfinite(J):
-            raise ProtocolError("non_finite", f"field 'J': {J!r}")
-        if J < 0.0:
-            raise ProtocolError("out_of_range", f"field 'J': {J!r} is negative (a fraction of the area)")
         return cls(
             step=_step(obj),
             robot_ids=ids,
             targets=targets,
-            J=float(J),
+            J=_fraction(obj),
             final=_field(obj, "final", bool),
             t_ns=_field(obj, "t_ns", int),
         )
