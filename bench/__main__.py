@@ -1,4 +1,4 @@
-"""``python -m bench runtime``, ``quality [--quick] [--environments ...]``, ``pieces``, ``memory`` or ``distributed [--quick]``: measure, then write <name>.json and .md.
+"""``python -m bench runtime``, ``quality [--quick] [--environments ...]``, ``model``, ``pieces``, ``memory`` or ``distributed [--quick]``: measure, then write <name>.json and .md.
 
 Results go to bench/results/local (not tracked) unless ``--out`` says otherwise;
 ``--out bench/results`` refreshes the committed ones.
@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import signal
 import sys
+from pathlib import Path
 from typing import Any
 
 
@@ -45,6 +46,11 @@ def _main(argv: list[str] | None) -> int:
     q.add_argument("--seeds", metavar="N,N", help="run seeds (default 1,2)")
     q.add_argument("--workers", type=int, default=2, help="worker processes (default 2; 1 runs everything in this process)")
     q.add_argument("--out", default=None, help=f"output directory (default {LOCAL}, or {LOCAL}/quick; --out bench/results refreshes the committed results)")
+    md = sub.add_parser("model", help="how well explore's learned visibility model ranks its own placement against the oracle's, on the tuning environments (about 8 minutes)")
+    md.add_argument("--environments", metavar="NAMES", help="comma-separated built-in names and/or generated FAMILY+SEED (default: the built-ins and the tuning set)")
+    md.add_argument("--at", type=int, default=300, help="the step at which the placements are compared (default 300)")
+    md.add_argument("--workers", type=int, default=2, help="worker processes (default 2; 1 runs everything in this process)")
+    md.add_argument("--out", default=LOCAL, help=f"output directory (default {LOCAL}; --out bench/results refreshes the committed results)")
     pc = sub.add_parser("pieces", help="the visibility polygon, the union, the feasibility check and a CAO step alone, as the map and the team grow (about a minute)")
     pc.add_argument("--out", default=LOCAL, help=f"output directory (default {LOCAL}; --out bench/results refreshes the committed results)")
     m = sub.add_parser("memory", help="peak RSS of the coordinator under a far-future state flood and over a 20,000-step run, and of summary building")
@@ -62,7 +68,19 @@ def _main(argv: list[str] | None) -> int:
         from bench.distributed import main as distributed
 
         return distributed(args, local=LOCAL, command=command)
-    if args.which == "pieces":
+    if args.which == "model":
+        from bench import model, quality
+
+        names = [e for e in args.environments.split(",") if e] if args.environments else model.DEFAULT_ENVIRONMENTS
+        for e in names:
+            try:
+                quality.family_of(e)
+            except ValueError as exc:
+                parser.error(f"--environments: {exc}")
+        if not 0 < args.at <= 500:
+            parser.error(f"--at must be a step in 1..500, got {args.at}")
+        model.run(Path(args.out), names, at=args.at, workers=args.workers, command=command)
+    elif args.which == "pieces":
         from bench.pieces import main as pieces
 
         pieces(out=args.out, command=command)
