@@ -240,7 +240,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         faulthandler.enable()
     if hasattr(signal, "SIGUSR1"):
         # A process that seems stuck says where: ``kill -USR1 PID`` prints every thread's stack to stderr.
-        faulthandler.register(signal.SIGUSR1, all_threads=True, chain=False)
+        try:
+            faulthandler.register(signal.SIGUSR1, all_threads=True, chain=False)
+        except (AttributeError, OSError, ValueError):  # a stderr with no file descriptor (captured, as in tests)
+            pass
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
