@@ -69,14 +69,9 @@ def _main(argv: list[str] | None) -> int:
 
         return distributed(args, local=LOCAL, command=command)
     if args.which == "model":
-        from bench import model, quality
+        from bench import model
 
-        names = [e for e in args.environments.split(",") if e] if args.environments else model.DEFAULT_ENVIRONMENTS
-        for e in names:
-            try:
-                quality.family_of(e)
-            except ValueError as exc:
-                parser.error(f"--environments: {exc}")
+        names = _environments(parser, args.environments) if args.environments else model.DEFAULT_ENVIRONMENTS
         if not 0 < args.at <= 500:
             parser.error(f"--at must be a step in 1..500, got {args.at}")
         model.run(Path(args.out), names, at=args.at, workers=args.workers, command=command)
@@ -115,12 +110,7 @@ def _main(argv: list[str] | None) -> int:
 
         chosen: dict[str, Any] = {}
         if args.environments:
-            chosen["scenarios"] = envs = [e for e in args.environments.split(",") if e]
-            for e in envs:
-                try:
-                    quality.family_of(e)
-                except ValueError as exc:
-                    parser.error(f"--environments: {exc}")
+            chosen["scenarios"] = _environments(parser, args.environments)
         if args.seeds:
             chosen["seeds"] = [int(s) for s in args.seeds.split(",") if s]
         if args.quick:
@@ -132,6 +122,19 @@ def _main(argv: list[str] | None) -> int:
                 parser.error(str(exc))
             quality.run(**chosen, workers=args.workers, out=args.out or LOCAL, command=command, known_best=quality.KNOWN_BEST)
     return 0
+
+
+def _environments(parser: argparse.ArgumentParser, text: str) -> list[str]:
+    """The comma-separated ``--environments``, each a built-in or FAMILY+SEED; a usage error names a bad one."""
+    from bench import quality
+
+    names = [e for e in text.split(",") if e]
+    for e in names:
+        try:
+            quality.family_of(e)
+        except ValueError as exc:
+            parser.error(f"--environments: {exc}")
+    return names
 
 
 if __name__ == "__main__":

@@ -56,12 +56,8 @@ SWITCH = 0.01  # the relative gain a plan needs to replace the targets (Explorer
 
 
 def _model_view(ex: Explorer, positions: np.ndarray) -> np.ndarray:
-    """(ny*nx,) bool: the cells the learned model says ``positions`` see together."""
-    m = ex.map
-    seen = np.zeros(m.nx * m.ny, dtype=bool)
-    for p, r in zip(positions, ex.ranges):
-        seen |= ex._rays[float(r)].masks(m, m.wall, np.asarray(p, dtype=float)[None])[0]
-    return seen
+    """(ny*nx,) bool: the cells the learned model says ``positions`` see together (the planner's own views)."""
+    return np.logical_or.reduce(ex._at(positions, ex.map.wall)[1])
 
 
 def _true_view(world: Any, ex: Explorer, positions: np.ndarray) -> np.ndarray:
