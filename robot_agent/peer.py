@@ -57,6 +57,8 @@ _PACE_WINDOW = 50  # steps whose median period a robot alone keeps to
 _AGE_PERIODS = 5  # a silent neighbour is waited for at least this many of the team's step periods
 LISTEN_AGAIN = 2.0  # seconds with no neighbour heard before a new session is opened (or the subscriptions declared again)
 _LINK_GRACE = 1.0  # seconds a silent robot's session has its link back before a new one is opened
+_SETTLE = 0.1  # seconds per round a robot that fell behind takes in the messages queued while it was away
+_SETTLE_ROUNDS = 10  # such rounds at most
 _REOPEN_BACKOFF = 16  # a silence that goes on is met by a new session after 2, 4, ... up to 16 such waits
 
 
@@ -235,14 +237,33 @@ class PeerAgent:
         (its neighbours aged it out and went on); it rejoins the team's pace at
         once instead of making them wait while it replays the steps it missed.
         """
-        while (item := self.inbox.get(0.0)) is not None:
-            self._take(item)
-        ahead = max((max(self._heard[rid]) for rid in self._alive if self._heard.get(rid)), default=k)
+        self._drain(0.0)
+        ahead = self._newest(k)
         if self.lockstep or ahead <= k + 1:
             return k
+        # Woken from a freeze, the messages queued meanwhile still arrive for a
+        # while (once the first drain saw the team at 113 and the rest at 202: two
+        # skips, the first on stale states). Take them in until the team's step
+        # grows no faster than its pace.
+        period = sorted(self._periods)[len(self._periods) // 2] if self._periods else _SETTLE
+        for _ in range(_SETTLE_ROUNDS):
+            self._drain(_SETTLE)
+            before, ahead = ahead, self._newest(k)
+            if ahead - before <= 2 + _SETTLE / max(period, 1e-3):
+                break
         self._event("stale", step=ahead, detail=f"fell behind: skipped steps {k}-{ahead - 1}, to the team's step {ahead}")
         self.drops["steps_skipped"] += ahead - k
         return min(ahead, self.iterations - 1)
+
+    def _drain(self, seconds: float) -> None:
+        """Take in what the inbox holds, and what arrives within ``seconds``."""
+        deadline = time.monotonic() + seconds
+        while (item := self.inbox.get(max(0.0, deadline - time.monotonic()))) is not None:
+            self._take(item)
+
+    def _newest(self, k: int) -> int:
+        """The newest step heard of a live neighbour (k if none)."""
+        return max((max(self._heard[rid]) for rid in self._alive if self._heard.get(rid)), default=k)
 
     def _take(self, item: tuple[str, Any]) -> None:
         kind, value = item

@@ -396,6 +396,35 @@ def test_a_silence_that_ends_in_its_grace_leaves_the_next_one_a_grace_of_its_own
     assert bus.reopened == 1
 
 
+def test_a_robot_woken_behind_takes_in_the_states_still_arriving_and_skips_once_to_the_teams_step() -> None:
+    """Woken from a freeze, its first look at the inbox shows the team at step 12; the rest, at 100, arrives 30 ms later."""
+    import time
+
+    sc = load_scenario("convex").replace(algorithm="cao", iterations=200, seed=4)
+    agent = PeerAgent(
+        make_robot(sc, 0, sc.world(), clock=FakeClock()), DistributedPlanner(sc.mission(), "r1"), MemoryBus(), run="t", team=sc.ids,
+        iterations=200, wait_for=(),
+    )  # fmt: skip
+    agent._alive = {"r2"}
+    agent._periods = [0.03] * 10
+    put = agent.inbox.callback("state")
+    put("swarm/t/robot/r2/state", _state("r2", 12, (1.0, 1.0)).to_msgpack())
+
+    def backlog() -> None:
+        time.sleep(0.03)
+        for k in range(13, 101):
+            put("swarm/t/robot/r2/state", _state("r2", k, (1.0, 1.0)).to_msgpack())
+
+    t = threading.Thread(target=backlog)
+    t.start()
+    try:
+        assert agent._catch_up(5) == 100
+    finally:
+        t.join()
+    assert agent._catch_up(100) == 100
+    assert agent.drops["steps_skipped"] == 95
+
+
 def _drive_alone(share_side: Any, steps: int, seed: int = 3) -> tuple[DistributedPlanner, list[np.ndarray], list[bool]]:
     """A robot alone, its polygon a square about it whose side is ``share_side(pose)``; it goes where it decides."""
     sc = load_scenario("convex").replace(algorithm="cao", iterations=10_000, seed=seed)
