@@ -57,7 +57,7 @@ SWITCH = 0.01  # the relative gain a plan needs to replace the targets (Explorer
 
 def _model_view(ex: Explorer, positions: np.ndarray) -> np.ndarray:
     """(ny*nx,) bool: the cells the learned model says ``positions`` see together (the planner's own views)."""
-    return np.logical_or.reduce(ex._at(positions, ex.map.wall)[1])
+    return np.logical_or.reduce(ex._at(positions, ex.blocking())[1])
 
 
 def _true_view(world: Any, ex: Explorer, positions: np.ndarray) -> np.ndarray:

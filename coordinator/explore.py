@@ -164,6 +164,7 @@ _MAKE_WAY = 1.2  # metres: a robot parked this close to a blocked one moves away
 _STAY = 1.0  # metres: a robot whose target is this near keeps its view while the others travel
 _YIELD = 0.3  # metres of progress a blocked robot may give up to step aside
 _VISITED = 0.75  # metres: a frontier point this near one reached before is not gone to again
+_CORNER = math.cos(math.radians(20.0))  # wall edges of a cell closer in direction than 20 degrees are one wall
 _NEIGHBOURS = ((0, 1, 1.0), (1, 0, 1.0), (0, -1, 1.0), (-1, 0, 1.0), (1, 1, math.sqrt(2)), (1, -1, math.sqrt(2)), (-1, 1, math.sqrt(2)), (-1, -1, math.sqrt(2)))
 
 
@@ -201,12 +202,18 @@ class LearnedMap:
         # wall edge through the cell. Noise smears wall edges over neighbouring free cells.
         self.free_hits = np.zeros((self.ny, self.nx), dtype=np.int32)
         self.wall_hits = np.zeros((self.ny, self.nx), dtype=np.int32)
+        # The walls inside each wall cell: up to two lines n . q = c of wall edges that crossed
+        # it (n the unit normal towards the robot that saw the edge: the free side), the first
+        # of each direction (within _CORNER), and a point of the edge (see LearnedMap.blocking).
+        self.line = np.zeros((self.ny, self.nx, 2, 5))  # n_x, n_y, c, and a point of the edge
+        self.lines = np.zeros((self.ny, self.nx), dtype=np.int8)  # lines kept; 3: more directions than two
         self.version = 0  # bumped whenever a cell changes
 
     def copy(self) -> LearnedMap:
         other = LearnedMap((self.x0, self.y0, self.x0 + self.nx * self.h, self.y0 + self.ny * self.h), self.h)
         other.seen, other.wall, other.version = self.seen.copy(), self.wall.copy(), self.version
         other.free_hits, other.wall_hits = self.free_hits.copy(), self.wall_hits.copy()
+        other.line, other.lines = self.line.copy(), self.lines.copy()
         return other
 
     def cell(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -267,15 +274,56 @@ class LearnedMap:
             iy = np.concatenate([iy, np.roll(iy, 1)[diag]])
             ix = np.concatenate([ix, ix[diag]])
             ok = np.concatenate([ok, ok[diag] & np.roll(ok, 1)[diag]])
-            iy, ix = iy[ok], ix[ok]
+            owner = np.concatenate([owner, owner[diag]])
+            iy, ix, owner = iy[ok], ix[ok], owner[ok]
             flat = np.unique(iy * self.nx + ix)
             self.wall_hits.reshape(-1)[flat] += 1
+            self._lines(iy * self.nx + ix, pose, a[walls], b[walls], owner)
             if len(iy) and not np.all(self.wall[iy, ix]):
                 self.wall[iy, ix] = True
                 changed = True
         if changed:
             self.version += 1
         return changed
+
+    def _lines(self, flat: np.ndarray, pose: np.ndarray, a: np.ndarray, b: np.ndarray, owner: np.ndarray) -> None:
+        """Record the wall edges a-b (seen from ``pose``) crossing cells ``flat`` (owner: the edge of each)."""
+        u = (b - a) / np.hypot(*(b - a).T)[:, None]
+        n = np.stack([-u[:, 1], u[:, 0]], axis=1)
+        c = np.sum(n * a, axis=1)
+        flip = np.sum(n * pose, axis=1) < c  # the normal points to the free side, where the robot is
+        n[flip], c[flip] = -n[flip], -c[flip]
+        edge = np.column_stack([n, c, 0.5 * (a + b)])
+        line, lines = self.line.reshape(-1, 2, 5), self.lines.reshape(-1)
+        # Most crossings repeat a wall a cell already has; the few left are taken one by one.
+        k = lines[flat]
+        known = ((k >= 1) & (np.sum(line[flat, 0, :2] * n[owner], axis=1) > _CORNER)) | ((k >= 2) & (np.sum(line[flat, 1, :2] * n[owner], axis=1) > _CORNER))
+        todo = ~known & (k < 3)
+        for e, cell in zip(owner[todo].tolist(), flat[todo].tolist()):
+            k = int(lines[cell])
+            if k >= 3 or any(float(line[cell, j, :2] @ n[e]) > _CORNER for j in range(k)):
+                continue  # a direction already kept (the same wall, seen again or with noise)
+            if k == 2:
+                lines[cell] = 3
+                continue
+            line[cell, k] = edge[e]
+            lines[cell] = k + 1
+
+    def blocking(self) -> np.ndarray:
+        """(ny, nx) int8: what a wall cell does to a ray passing it.
+
+        0 open (not a wall cell); 1 a ray stops once behind the cell's wall line;
+        2 the cell's two walls meet in an obstacle's corner (an edge lies behind
+        the other's line, as at a door's jamb, or the two faces of a thin wall):
+        a ray stops once behind both; 3 they meet in a room's corner: a ray stops
+        behind either; 4 a ray stops in the cell (walls in more directions than two,
+        or a wall cell without a line).
+        """
+        k = self.lines
+        one, two = self.line[..., 0, :], self.line[..., 1, :]
+        inside = (np.sum(two[..., :2] * one[..., 3:], axis=-1) < two[..., 2]) | (np.sum(one[..., :2] * two[..., 3:], axis=-1) < one[..., 2])
+        kind = np.select([k == 1, (k == 2) & inside, k == 2], [1, 2, 3], 4)
+        return np.where(self.wall, kind, 0).astype(np.int8)
 
     @property
     def seen_area(self) -> float:
@@ -312,14 +360,32 @@ class _Rays:
         self.dx, self.dy = cells[..., 0], cells[..., 1]  # (R, S)
         self.r = r
 
-    def _rows(self, grid: LearnedMap, block: np.ndarray, iy: np.ndarray, ix: np.ndarray, inside: np.ndarray, out: np.ndarray, c0: int) -> None:
+    def _rows(self, grid: LearnedMap, block: np.ndarray, iy: np.ndarray, ix: np.ndarray, inside: np.ndarray, out: np.ndarray, c0: int, origin: np.ndarray) -> None:
         S = iy.shape[-1]
         flat = iy * grid.nx + ix
-        stop = block.reshape(-1)[flat] | ~inside
+        kind = block.reshape(-1)[flat]
+        stop = (kind == 4) | ~inside
+        # In a wall cell with lines (block 1-3), a ray stops at the first sample behind its
+        # wall (LearnedMap.blocking), or behind the wall of the cell before it (the sample may
+        # already be past the row of wall cells); one grazing the wall goes on.
+        lined = (kind >= 1) & (kind <= 3)
+        if lined.any():
+            line = grid.line.reshape(-1, 2, 5)
+            after = np.zeros_like(lined)
+            after[..., 1:] = lined[..., :-1]
+            for where, back in ((lined, 0), (after, 1)):
+                c, rr, k = np.nonzero(where & ~stop)
+                cell = flat[c, rr, k - back]
+                q = line[cell]  # (n, 2, 5)
+                pts = origin[c] + self.offsets[rr, k]
+                behind = np.sum(q[:, :, :2] * pts[:, None, :], axis=2) < q[:, :, 2]  # (n, 2)
+                how = kind[c, rr, k - back]
+                stop[c, rr, k] |= np.where(how == 1, behind[:, 0], np.where(how == 2, behind[:, 0] & behind[:, 1], behind[:, 0] | behind[:, 1]))
         hit = stop.any(axis=2)
         first = np.argmax(stop, axis=2)
-        # A ray sees up to and including its first wall cell (partly free), nothing off the grid.
-        last = np.where(hit, first + np.take_along_axis(inside, first[..., None], axis=2)[..., 0], S)
+        # A ray sees up to and including the wall cell it stops in (partly free), nothing off the grid.
+        at_wall = np.take_along_axis(inside & (kind > 0), first[..., None], axis=2)[..., 0]
+        last = np.where(hit, first + at_wall, S)
         valid = np.arange(S)[None, None, :] < last[..., None]
         rows = np.broadcast_to(np.arange(c0, c0 + len(iy))[:, None, None], flat.shape)
         out[rows[valid], flat[valid]] = True
@@ -330,7 +396,7 @@ class _Rays:
         for c0 in range(0, len(points), chunk):
             p = points[c0 : c0 + chunk]
             iy, ix, inside = grid.cell(p[:, None, None, :] + self.offsets[None])
-            self._rows(grid, block, iy, ix, inside, out, c0)
+            self._rows(grid, block, iy, ix, inside, out, c0, p)
         return out
 
     def cell_masks(self, grid: LearnedMap, block: np.ndarray, cells: np.ndarray, *, chunk: int = 64) -> np.ndarray:
@@ -341,7 +407,8 @@ class _Rays:
             iy = c[:, 0, None, None] + self.dy[None]
             ix = c[:, 1, None, None] + self.dx[None]
             inside = (ix >= 0) & (ix < grid.nx) & (iy >= 0) & (iy < grid.ny)
-            self._rows(grid, block, np.clip(iy, 0, grid.ny - 1), np.clip(ix, 0, grid.nx - 1), inside, out, c0)
+            origin = np.stack([grid.xc[c[:, 1]], grid.yc[c[:, 0]]], axis=1)
+            self._rows(grid, block, np.clip(iy, 0, grid.ny - 1), np.clip(ix, 0, grid.nx - 1), inside, out, c0, origin)
         return out
 
 
@@ -397,6 +464,7 @@ class Explorer:
         self.w = 1.0
         self.travel_cost = 4e-4  # J given up per metre of travel, when choosing between placements
         self.wall_value = 0.5  # a wall cell is about half free space
+        self.wall_lines = False  # rays stop in a wall cell only behind its walls (LearnedMap.blocking); off: in any wall cell
         self.swap_loss = 0.005  # fraction of a placement's value a swap between ranges may give up for shorter journeys
         self.restarts = 6  # randomised greedy restarts of the placement search per plan
         # Frontier exploration (see _explorers): a component of live unknown space worth
@@ -422,7 +490,7 @@ class Explorer:
         self._explore_by: dict[int, int] = {}  # robot index -> the step by which it should be there
         self.switch_gain = 0.01  # relative gain in worth (below) a new plan needs to replace the targets
         self._cache: dict[float, dict[int, np.ndarray]] = {}
-        self._block_prev = np.zeros_like(self.map.seen)
+        self._block_prev = np.zeros(self.map.seen.shape, dtype=np.int8)
         self.horizon = int(mission.optimizer.iterations)  # steps in the mission: coverage counts every step
         self._best_J = -1.0  # best measured J so far, and the reported positions it was measured at
         self._best_x: np.ndarray | None = None
@@ -489,9 +557,10 @@ class Explorer:
         m = self.map
         unknown = m.unknown().reshape(-1)
         dead = self.dead.reshape(-1)
+        block = self.blocking()
         for i, p in enumerate(x):
             r = float(self.ranges[i])
-            c = np.flatnonzero(self._rays[r].masks(m, m.wall, p[None])[0] & unknown)
+            c = np.flatnonzero(self._rays[r].masks(m, block, p[None])[0] & unknown)
             iy, ix = np.divmod(c, m.nx)
             dead[c[np.hypot(m.xc[ix] - p[0], m.yc[iy] - p[1]) < r - 2.0 * m.h]] = True
 
@@ -623,6 +692,12 @@ class Explorer:
         m = self.map
         return np.where(m.seen & ~m.wall, 1.0, np.where(m.wall, self.wall_value, 0.0)).reshape(-1).astype(np.float32)
 
+    def blocking(self) -> np.ndarray:
+        """What stops the learned map's rays (:meth:`LearnedMap.blocking`); every wall cell whole with ``wall_lines`` off."""
+        if self.wall_lines:
+            return self.map.blocking()
+        return (4 * self.map.wall).astype(np.int8)
+
     def _cell_masks(self, r: float, block: np.ndarray, cells: np.ndarray) -> np.ndarray:
         """Masks of the lattice cells for range r, reusing those no new blocking cell could change."""
         m = self.map
@@ -646,7 +721,7 @@ class Explorer:
 
         Blocking a cell changes what a point sees only if that point saw the cell.
         """
-        changed = np.flatnonzero((block & ~self._block_prev).reshape(-1))
+        changed = np.flatnonzero((block > self._block_prev).reshape(-1))
         self._block_prev = block.copy()
         if len(changed) == 0:
             return
@@ -659,7 +734,7 @@ class Explorer:
         m = self.map
         trav = self._traversable(x)
         self._trav = trav
-        block = m.wall
+        block = self.blocking()
         self._invalidate(block)
         values = self._values()
         cells = np.argwhere(trav)  # (n, 2): iy, ix

@@ -131,6 +131,27 @@ def test_a_wall_near_the_range_limit_is_a_wall_not_the_range_arc() -> None:
     assert not m.wall[iy[1], ix[1]] and not m.wall[iy[2], ix[2]]  # the range arc behind and beside
 
 
+def test_a_ray_grazing_a_wall_goes_on_and_one_crossing_it_stops() -> None:
+    # The learned wall along y = 0 is a row of cells 0.2 m deep; the wall itself is their
+    # lower edge. A ray along it from inside that row sees on (with wall_lines), one that
+    # crosses it does not.
+    world = load_scenario("convex").world()  # the square (0, 0)-(10, 10)
+    opt = Explorer(dataclasses.replace(load_scenario("convex").mission(), bounds=(-2.0, -2.0, 12.0, 12.0)))
+    opt.wall_lines = True
+    m = opt.map
+    p = np.array([5.0, 5.0])
+    m.add(p, visibility_polygon(world, p, 20.0), 20.0)
+    rays = explore._Rays(3.0, m.h)
+    (gy, gx), (by, bx), (cy, cx) = np.stack(m.cell(np.array([[3.5, 0.1], [1.5, -0.5], [0.05, 0.05]]))[:2], axis=1)
+    assert m.wall[gy, gx] and opt.blocking()[gy, gx] == 1 and opt.blocking()[cy, cx] == 3  # a room's corner
+    view = rays.masks(m, opt.blocking(), np.array([[1.0, 0.1], [1.5, 1.0]])).reshape(2, m.ny, m.nx)
+    assert view[0, gy, gx]  # 2.5 m along the wall, grazing it
+    assert not view[1, by, bx]  # 0.5 m behind the wall
+    opt.wall_lines = False
+    whole = rays.masks(m, opt.blocking(), np.array([[1.0, 0.1]])).reshape(m.ny, m.nx)
+    assert not whole[gy, gx]  # every wall cell blocking: the ray stops in the row at once
+
+
 def test_a_one_cell_gap_in_the_learned_walls_is_no_door() -> None:
     # Seen free space left of a wall at x = 5 whose last cell at the top was never seen:
     # the unknown region right of the wall is not worth exploring through that gap,
