@@ -152,6 +152,28 @@ def test_a_ray_grazing_a_wall_goes_on_and_one_crossing_it_stops() -> None:
     assert not whole[gy, gx]  # every wall cell blocking: the ray stops in the row at once
 
 
+def test_from_a_door_in_a_thin_wall_the_model_sees_along_the_wall_into_both_rooms() -> None:
+    # A 0.1 m wall at y = 5 with a door at 4 < x < 5.5, seen from both rooms and from the
+    # door. From the door, points 3.75 m along the wall either side of it are truly seen
+    # (the rays clear the jamb); the point in the wall's own line is not. Every wall cell
+    # blocking whole (wall_lines off), the two rows of wall cells stop those rays.
+    walls = (np.array([[0.0, 4.95], [4.0, 4.95], [4.0, 5.05], [0.0, 5.05]]), np.array([[5.5, 4.95], [10.0, 4.95], [10.0, 5.05], [5.5, 5.05]]))
+    sc = dataclasses.replace(load_scenario("convex"), obstacles=walls)
+    world = sc.world()
+    door = np.array([4.75, 5.0])
+    q = np.array([[1.0, 4.5], [1.0, 5.5], [1.0, 5.0], [2.0, 3.0]])
+    views = {}
+    for on in (True, False):
+        opt = Explorer(sc.mission())
+        opt.wall_lines = on
+        for p in ([2.0, 2.0], [2.0, 8.0], [8.0, 2.0], door):
+            opt.map.add(np.asarray(p), visibility_polygon(world, np.asarray(p), 6.0), 6.0)
+        iy, ix, _ = opt.map.cell(q)
+        views[on] = explore._Rays(6.0, opt.map.h).masks(opt.map, opt.blocking(), door[None])[0].reshape(opt.map.ny, opt.map.nx)[iy, ix].tolist()
+    assert views[True] == [True, True, False, True]
+    assert views[False] == [False, False, False, True]
+
+
 def test_a_one_cell_gap_in_the_learned_walls_is_no_door() -> None:
     # Seen free space left of a wall at x = 5 whose last cell at the top was never seen:
     # the unknown region right of the wall is not worth exploring through that gap,
