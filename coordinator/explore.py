@@ -42,9 +42,12 @@ arrived, and every 16 steps while nothing changes, every 8 during the sweep):
 2. Candidates: about 350 traversable cells on a lattice, plus the robots and
    the old targets. The learned visibility V(p, r) is ray-cast on the grid
    (2 pi r / 0.7h rays sampled every h/2; a ray stops at the edge of the grid
-   and after its first wall cell; unknown cells are transparent). Lattice
-   masks are cached and dropped only when a newly blocking cell was visible
-   from them.
+   and after its first wall cell; unknown cells are transparent). With
+   ``wall_lines`` (off by default: it made the model right at doors but not J
+   better, README) a ray stops in a wall cell only once behind its wall lines
+   (:meth:`LearnedMap.blocking`), so rays along a wall or past a door's jamb
+   go on. Lattice masks are cached and dropped only when a newly blocking cell
+   was visible from them.
 2'. The sweep, first: the whole team explores, then it is placed. Each robot
    goes where it newly sees the most live unknown space per metre of travel:
    stand point c is worth U(c) / (d_i(c) + r_i), U the live unknown cells c's
