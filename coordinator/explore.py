@@ -299,9 +299,9 @@ class LearnedMap:
         edge = np.column_stack([n, c, 0.5 * (a + b)])
         line, lines = self.line.reshape(-1, 2, 5), self.lines.reshape(-1)
         # Most crossings repeat a wall a cell already has; the few left are taken one by one.
-        k = lines[flat]
-        known = ((k >= 1) & (np.sum(line[flat, 0, :2] * n[owner], axis=1) > _CORNER)) | ((k >= 2) & (np.sum(line[flat, 1, :2] * n[owner], axis=1) > _CORNER))
-        todo = ~known & (k < 3)
+        have = lines[flat]
+        known = ((have >= 1) & (np.sum(line[flat, 0, :2] * n[owner], axis=1) > _CORNER)) | ((have >= 2) & (np.sum(line[flat, 1, :2] * n[owner], axis=1) > _CORNER))
+        todo = ~known & (have < 3)
         for e, cell in zip(owner[todo].tolist(), flat[todo].tolist()):
             k = int(lines[cell])
             if k >= 3 or any(float(line[cell, j, :2] @ n[e]) > _CORNER for j in range(k)):

@@ -228,7 +228,7 @@ class PeerAgent:
             self._periods.append(now - last)
             del self._periods[:-_PACE_WINDOW]
         elif self._periods:
-            time.sleep(max(0.0, sorted(self._periods)[len(self._periods) // 2] - (now - last)))
+            time.sleep(max(0.0, self._period() - (now - last)))
 
     def _catch_up(self, k: int) -> int:
         """The step to take next: k, or the live neighbours' newest if they are further ahead than the lag allows.
@@ -245,7 +245,7 @@ class PeerAgent:
         # while (once the first drain saw the team at 113 and the rest at 202: two
         # skips, the first on stale states). Take them in until the team's step
         # grows no faster than its pace.
-        period = sorted(self._periods)[len(self._periods) // 2] if self._periods else _SETTLE
+        period = self._period() if self._periods else _SETTLE
         for _ in range(_SETTLE_ROUNDS):
             self._drain(_SETTLE)
             before, ahead = ahead, self._newest(k)
@@ -260,6 +260,10 @@ class PeerAgent:
         deadline = time.monotonic() + seconds
         while (item := self.inbox.get(max(0.0, deadline - time.monotonic()))) is not None:
             self._take(item)
+
+    def _period(self) -> float:
+        """The median of the recent step periods with neighbours heard (the team's pace); only when there are some."""
+        return sorted(self._periods)[len(self._periods) // 2]
 
     def _newest(self, k: int) -> int:
         """The newest step heard of a live neighbour (k if none)."""
@@ -335,7 +339,7 @@ class PeerAgent:
         """
         if not self._periods:
             return self.max_age
-        return max(self.max_age, _AGE_PERIODS * sorted(self._periods)[len(self._periods) // 2])
+        return max(self.max_age, _AGE_PERIODS * self._period())
 
     def _gather(self, k: int, own: RobotState) -> dict[str, RobotState]:
         """The neighbour states to decide step k from, after waiting as the module docstring says."""
@@ -356,8 +360,7 @@ class PeerAgent:
                     self._heard_at.setdefault(rid, time.monotonic())
                 continue
             self._take(item)
-        while (item := self.inbox.get(0.0)) is not None:
-            self._take(item)  # whatever else arrived meanwhile: the freshest counts
+        self._drain(0.0)  # whatever else arrived meanwhile: the freshest counts
         now = time.monotonic()
         chosen: dict[str, RobotState] = {}
         for rid, steps in self._heard.items():
