@@ -59,7 +59,7 @@ arrived, and every 16 steps while nothing changes, every 8 during the sweep):
    unseen or less than 3% of A is live, when it saw less than 2% of A more
    in 24 steps, when no robot has a stand point worth going to, once (from
    10% of the mission on) the team could not reach the placement on what it
-   has seen (greedy, below) before 44% of the mission (``sweep_arrive``),
+   has seen (greedy, below) before 38% of the mission (``sweep_arrive``),
    or at 30% of the mission (``sweep_budget``), whichever comes first. There is no
    refinement during the sweep. Placement (below) takes over from there,
    frontier exploration (5.) included for what is left.
@@ -477,7 +477,7 @@ class Explorer:
         # The sweep (see _sweep): every robot explores until little is left to see, at most
         # this fraction of the mission; then the team is placed.
         self.sweep_budget = 0.3
-        self.sweep_arrive = 0.44  # the sweep ends when the team could not be placed by this fraction of the mission after it
+        self.sweep_arrive = 0.38  # the sweep ends when the team could not be placed by this fraction of the mission after it
         self.sweep_min = 0.005  # fraction of A a stand point must newly see to be worth going to
         self.sweep_left = 0.03  # the sweep is over once the live unknown space is less than this fraction of A
         self.sweep_window = 24  # steps over which the sweep must have seen sweep_rate * A more to go on
