@@ -112,5 +112,24 @@ def exploration_figure(env: str = "office100", *, algorithms: tuple[str, ...] = 
     return out
 
 
+def main(argv: list[str] | None = None) -> int:
+    import argparse
+
+    ap = argparse.ArgumentParser(prog="python -m bench.figures", description="The exploration figure: what the team has seen by steps 50, 150 and the last, each robot's path, and what it watches at the end, for explore and CAO.")
+    ap.add_argument("environment", nargs="?", default="office100", help="a built-in name or FAMILY+SEED, e.g. office100 (default)")
+    ap.add_argument("--iterations", type=int, default=300, help="steps (default 300)")
+    ap.add_argument("--seed", type=int, default=1, help="run seed (default 1)")
+    ap.add_argument("--out", default="docs/office_explore.png", help="PNG to write (default docs/office_explore.png)")
+    args = ap.parse_args(argv)
+    if args.iterations < max(SNAPSHOTS) + 1:
+        ap.error(f"--iterations must be more than {max(SNAPSHOTS)} (the figure shows what was seen by step {max(SNAPSHOTS)})")
+    try:
+        print(exploration_figure(args.environment, iterations=args.iterations, seed=args.seed, out=args.out))
+    except ValueError as e:
+        print(f"python -m bench.figures: {e}", file=sys.stderr)
+        return 2
+    return 0
+
+
 if __name__ == "__main__":
-    print(exploration_figure(*sys.argv[1:2]))
+    sys.exit(main())
