@@ -50,6 +50,7 @@ def _main(argv: list[str] | None) -> int:
     md.add_argument("--environments", metavar="NAMES", help="comma-separated built-in names and/or generated FAMILY+SEED (default: the built-ins and the tuning set)")
     md.add_argument("--at", type=int, default=300, help="the step at which the placements are compared (default 300)")
     md.add_argument("--workers", type=int, default=2, help="worker processes (default 2; 1 runs everything in this process)")
+    md.add_argument("--wall-lines", action="store_true", help="run explore with Explorer.wall_lines on (rays stop in a wall cell only behind its walls)")
     md.add_argument("--out", default=LOCAL, help=f"output directory (default {LOCAL}; --out bench/results refreshes the committed results)")
     pc = sub.add_parser("pieces", help="the visibility polygon, the union, the feasibility check and a CAO step alone, as the map and the team grow (about a minute)")
     pc.add_argument("--out", default=LOCAL, help=f"output directory (default {LOCAL}; --out bench/results refreshes the committed results)")
@@ -74,7 +75,7 @@ def _main(argv: list[str] | None) -> int:
         names = _environments(parser, args.environments) if args.environments else model.DEFAULT_ENVIRONMENTS
         if not 0 < args.at <= 500:
             parser.error(f"--at must be a step in 1..500, got {args.at}")
-        model.run(Path(args.out), names, at=args.at, workers=args.workers, command=command)
+        model.run(Path(args.out), names, at=args.at, workers=args.workers, wall_lines=args.wall_lines, command=command)
     elif args.which == "pieces":
         from bench.pieces import main as pieces
 

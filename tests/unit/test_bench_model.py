@@ -45,12 +45,22 @@ def test_run_writes_json_and_md_with_a_row_per_environment(tmp_path: Path, monke
     assert "in 1 of them the model does not rank it 1% higher (hidden): office0" in md
 
 
-def _fake(job: tuple[str, int]) -> dict[str, Any]:
-    name, at = job
+def _fake(job: tuple[str, int, bool]) -> dict[str, Any]:
+    name, at, wall_lines = job
     worse = name == "office0"  # truly 5% better, and the model ranks it lower: hidden
     ours = {"positions": [[0.0, 0.0]], "J_true": 0.80, "J_hat": 0.79, "recall": 0.99, "unseen": 0.0}
     oracle = {**ours, "J_true": 0.84 if worse else 0.80, "J_hat": 0.78 if worse else 0.79, "recall": 0.9}
-    return {"environment": name, "robots": 5, "at": at, "seen": 0.95, "ours": ours, "oracle": oracle, "hidden": worse}
+    return {"environment": name, "robots": 5, "at": at, "wall_lines": wall_lines, "seen": 0.95, "ours": ours, "oracle": oracle, "hidden": worse}
+
+
+def test_wall_lines_reach_the_explorer_and_are_named_in_the_results(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    seen: list[tuple[str, int, bool]] = []
+    monkeypatch.setattr(model, "_measure_at", lambda job: (seen.append(job), _fake(job))[1])
+    bench.__main__.main(["model", "--environments", "convex", "--at", "5", "--workers", "1", "--wall-lines", "--out", str(tmp_path)])
+    assert seen == [("convex", 5, True)]
+    assert "seed 1, wall lines on) at step 5" in (tmp_path / "model.md").read_text()
+    r = model.measure("convex", at=20, wall_lines=True)
+    assert r["wall_lines"] is True and r["ours"]["recall"] > 0.9
 
 
 def test_a_bad_environment_name_or_step_is_a_usage_error(capsys: pytest.CaptureFixture[str]) -> None:
