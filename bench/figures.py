@@ -11,6 +11,7 @@ exactly what the robots reported.
 
 from __future__ import annotations
 
+import argparse
 import sys
 from pathlib import Path
 
@@ -113,8 +114,6 @@ def exploration_figure(env: str = "office100", *, algorithms: tuple[str, ...] = 
 
 
 def main(argv: list[str] | None = None) -> int:
-    import argparse
-
     ap = argparse.ArgumentParser(prog="python -m bench.figures", description="The exploration figure: what the team has seen by steps 50, 150 and the last, each robot's path, and what it watches at the end, for explore and CAO.")
     ap.add_argument("environment", nargs="?", default="office100", help="a built-in name or FAMILY+SEED, e.g. office100 (default)")
     ap.add_argument("--iterations", type=int, default=300, help="steps (default 300)")
