@@ -63,8 +63,8 @@ class MonitorNode:
         self.say_every = say_every
         self.ids = tuple(r.id for r in mission.robots)
         self.iterations = mission.optimizer.iterations
-        self.inbox = Inbox()
         self.drops = Drops()
+        self.inbox = Inbox(drops=self.drops)
         self.J: list[float] = []
         self._pending: dict[int, dict[str, RobotState]] = {}
         self._newest: dict[str, int] = {}

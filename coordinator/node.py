@@ -71,8 +71,8 @@ class CoordinatorNode:
         self.step_timeout = step_timeout
         self.clock = clock or SystemClock()
         self.team = set(core.ids)
-        self.inbox = Inbox()
         self.stats = _Stats()
+        self.inbox = Inbox(drops=self.stats.drops)
         self._states: dict[int, dict[str, RobotState]] = defaultdict(dict)
         self._ready: set[str] = set()
         self._alive: set[str] = set()  # robots whose liveliness token is seen

@@ -102,7 +102,7 @@ class Recorder:
         self.metadata = metadata or {}
         self.until_done = until_done  # stop after the coordinator's and this many robots' done events
         self.clock = clock or SystemClock()
-        self.inbox = Inbox()
+        self.inbox = Inbox(limit=None)  # every message is recorded: dropping any would defeat the recording
         self.count = 0
         self.per_channel: dict[str, int] = {}
         self._stop = threading.Event()

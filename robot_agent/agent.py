@@ -77,7 +77,7 @@ class RobotAgent:
         self.clock = clock or SystemClock()
         self.drops = Drops()
         self.steps_done = 0
-        self.inbox = Inbox()
+        self.inbox = Inbox(drops=self.drops)
 
     def _event(self, kind: str, step: int = -1, detail: str = "") -> None:
         ev = Event(kind=kind, source=self.id, robot_id=self.id, step=step, detail=detail, t_ns=self.clock.now_ns())

@@ -100,8 +100,8 @@ class PeerAgent:
         self.linger = linger
         self.listen_again = listen_again
         self.clock = clock or SystemClock()
-        self.inbox = Inbox()
         self.drops = Drops()
+        self.inbox = Inbox(drops=self.drops)
         self.steps_done = 0
         self._last_move: float | None = None  # monotonic time of the last move
         self._heard: dict[str, dict[int, RobotState]] = {}  # newest states per neighbour, by step

@@ -7,6 +7,7 @@ import pytest
 
 from coordinator.core import CoordinatorCore
 from coordinator.node import CoordinatorNode
+from logs.recorder import Recorder
 from robot_agent.agent import RobotAgent
 from robot_agent.local import LocalOptimizerPlanner
 from swarm.domain.clock import FakeClock
@@ -15,6 +16,7 @@ from swarm.domain.scenario import load_scenario
 from swarm.app.sim import make_robot, simulate
 from transport import keys
 from transport.bus import MemoryBus, key_matches
+from transport.inbox import LIMIT, Drops, Inbox
 from transport.messages import Event, RobotState, Targets
 
 
@@ -221,3 +223,35 @@ def test_a_robot_side_optimizer_can_be_plugged_in():
     coord_r1 = [t.target_for("r1") for t in targets]
     assert any(not np.allclose(r1[k + 1].pose, coord_r1[k]) for k in range(29))
     assert J[-1] > J[0]
+
+
+def test_a_full_inbox_drops_what_arrives_counts_it_and_takes_more_once_read():
+    drops = Drops()
+    inbox = Inbox(limit=3 * (100 + 1000) + 100, drops=drops)  # three items of 1000 bytes and an empty one (100 counted per item)
+    put = inbox.callback("state")
+    for n in range(5):
+        put("k", bytes([n]) * 1000)
+    assert inbox.overflow == 2 and dict(drops) == {"inbox_full": 2}
+    put("k", b"")  # a small one still fits
+    got = [inbox.get(0.0) for _ in range(5)]
+    assert [g[1][1][:1] for g in got[:4]] == [b"\x00", b"\x01", b"\x02", b""] and got[4] is None
+    assert inbox.held == 0
+    inbox.put("event", ("k", bytes(1000)))
+    assert inbox.get(0.0) == ("event", ("k", bytes(1000))) and inbox.overflow == 2
+    unbounded = Inbox(limit=None)  # the recorder's: every message is recorded
+    for n in range(50):
+        unbounded.callback("state")("k", bytes(10_000))
+    assert unbounded.overflow == 0 and sum(1 for _ in iter(lambda: unbounded.get(0.0), None)) == 50
+
+
+def test_a_flooded_coordinator_or_robot_counts_the_inbox_overflow_among_its_drops(tmp_path):
+    sc = load_scenario("convex").replace(iterations=3)
+    node = CoordinatorNode(CoordinatorCore(sc.mission()), MemoryBus().peer(), run="t", step_timeout=5)
+    agent = RobotAgent(make_robot(sc, 0, sc.world()), MemoryBus().peer(), run="t", wait_for=())
+    assert node.inbox.limit == agent.inbox.limit == LIMIT
+    for inbox, drops in ((node.inbox, node.stats.drops), (agent.inbox, agent.drops)):
+        inbox.limit = 4 * (100 + 5)
+        for _ in range(10):
+            inbox.callback("state")("k", b"flood")
+        assert dict(drops) == {"inbox_full": 6}
+    assert Recorder(MemoryBus().peer(), tmp_path / "run.mcap", run="t").inbox.limit is None  # it records every message
