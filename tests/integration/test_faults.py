@@ -231,6 +231,29 @@ def test_swarm_run_resumes_its_killed_coordinator_from_the_recording_and_the_run
     assert check.stdout.strip() == "verified 150 steps"
 
 
+def test_a_coordinator_killed_before_it_decided_a_step_is_replaced_by_a_new_one_that_starts_the_run(cli, tmp_path):
+    """Nothing to resume from: the recording holds no targets yet, so the launcher starts a coordinator afresh
+    (not ``--resume``, which would refuse a recording without targets) and the run is swarm sim's."""
+    import json
+    import os
+
+    out = tmp_path / "D"
+    run = cli.start("run", "convex", "--iterations", "40", "--seed", "1", "--out", str(out))
+    wait_until(lambda: _coordinator_pids(run.pid) or run.poll() is not None, 60, "the coordinator to start")
+    [pid] = _coordinator_pids(run.pid)
+    assert _recorded_steps(out / "run.mcap") == 0  # it is still starting: the robots take longer
+    os.kill(pid, signal.SIGKILL)
+    assert run.wait(180) == 0, run.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    [death] = summary["resumed"]
+    assert (death["step"], death["cause"], death["pid"]) == (0, "SIGKILL", pid)
+    assert "starting a new one (no step decided yet)" in run.stderr, run.stderr
+    assert "resuming at step" not in (out / "logs" / "coordinator-coordinator.1.log").read_text()
+    assert summary["J"] == simulate(load_scenario("convex").replace(iterations=40, seed=1)).J
+    check = cli.run("replay", str(out / "run.mcap"), "--check")
+    assert check.returncode == 0 and check.stdout.strip() == "verified 40 steps", check.stdout + check.stderr
+
+
 def test_a_coordinator_that_keeps_dying_is_resumed_a_bounded_number_of_times_then_the_run_aborts(cli, tmp_path):
     import json
     import os
