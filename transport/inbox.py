@@ -30,23 +30,26 @@ class Inbox:
     def __init__(self, limit: int | None = LIMIT, drops: Drops | None = None) -> None:
         # SimpleQueue: put and get in C, without the Condition of queue.Queue (every
         # message of every process passes through one of these).
-        self._q: queue.SimpleQueue[tuple[str, Any]] = queue.SimpleQueue()
+        self._q: queue.SimpleQueue[tuple[str, Any, int]] = queue.SimpleQueue()  # kind, item, bytes counted
         self.limit = limit
-        self.held = 0  # bytes queued
+        self.held = 0  # bytes queued (counted only with a limit)
         self.overflow = 0  # items dropped because the inbox was full
         self._drops = drops
         self._lock = threading.Lock()  # callbacks run on several bus threads
 
     def put(self, kind: str, item: Any) -> None:
+        if self.limit is None:
+            self._q.put((kind, item, 0))  # nothing to count: no lock on the recorder's path
+            return
         size = _size(item)
         with self._lock:
-            if self.limit is not None and self.held + size > self.limit:
+            if self.held + size > self.limit:
                 self.overflow += 1
                 if self._drops is not None:
                     self._drops["inbox_full"] += 1
                 return
             self.held += size
-        self._q.put((kind, item))
+        self._q.put((kind, item, size))
 
     def callback(self, kind: str) -> Any:
         """A bus callback pushing (kind, (key, payload)) for every sample."""
@@ -67,12 +70,15 @@ class Inbox:
                 if time.monotonic() >= deadline:
                     return None
                 continue
-            with self._lock:
-                self.held -= _size(got[1])
-            return got
+            kind, item, size = got
+            if size:
+                with self._lock:
+                    self.held -= size
+            return kind, item
 
 
 def _size(item: Any) -> int:
-    """Bytes an item (key, payload) or a bare payload is counted as."""
-    payload = item[1] if isinstance(item, tuple) and len(item) == 2 else item
+    """Bytes an item is counted as: ``_ITEM``, plus its payload's length if the item is a
+    (key, payload, ...) tuple whose payload is bytes (decoded messages and flags count ``_ITEM``)."""
+    payload = item[1] if isinstance(item, tuple) and len(item) >= 2 else None
     return _ITEM + (len(payload) if isinstance(payload, (bytes, bytearray, memoryview)) else 0)
