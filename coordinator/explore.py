@@ -92,7 +92,8 @@ arrived, and every 16 steps while nothing changes, every 8 during the sweep):
    hall8 of the tuning set the team stood at 0.96 of its oracle from step 170
    on while the search offered 0.99.)
    Besides the starts' placements, the options include relocations of the
-   current targets: one robot moved to a candidate, or two robots of different
+   current targets (a target whose cell is no longer traversable starts from
+   the nearest traversable cell, as do the starts): one robot moved to a candidate, or two robots of different
    ranges trading places, the move with the highest ((left - T) * (gain -
    here) - T * here / 2) / left (T the travel in steps from where the robots
    are, gain what the moved robots see there and here what they see at their
@@ -795,10 +796,9 @@ class Explorer:
         rng = g if idle else None
         starts: list[np.ndarray | None] = [None]
         for s in (self.targets, x, self._best_x):
+            s = None if s is None else self._snap(s, trav)
             if s is not None:
-                sy, sx, sok = m.cell(s)
-                if np.all(sok & trav[sy, sx]):
-                    starts.append(s)
+                starts.append(s)
         lam = self.travel_cost * self.mission.free_area / (m.h * m.h)  # cells of value per metre
         restarts = [g] * self.restarts  # drawn one after the other from the same stream
         placements = self._place(cand, masks, values, block, trav, sep, starts, rng, restarts)
@@ -842,9 +842,11 @@ class Explorer:
         if self.targets is not None:
             # And the current targets with one robot (then two) moved, travel weighed: what the
             # search finds may need the whole team to travel, a journey that does not pay.
-            ty, tx, tok = m.cell(self.targets)
-            if np.all(tok & trav[ty, tx]):
-                options += [(worth(t), 1, t) for t in self._relocations(self.targets, cand, masks, values, block, trav, sep, reach, left)]
+            # A target whose cell stopped being traversable (a wall seen near it) is relocated
+            # from the traversable cell nearest to it.
+            base = self._snap(self.targets, trav)
+            if base is not None:
+                options += [(worth(t), 1, t) for t in self._relocations(base, cand, masks, values, block, trav, sep, reach, left)]
         if self._best_x is not None:
             options.append((worth(self._best_x), 2, self._best_x))
         keep = options[0][0]
@@ -880,6 +882,29 @@ class Explorer:
             ty, tx, _ = m.cell(t[None])
             self._fields[i] = _geodesic(trav, (int(ty[0]), int(tx[0])))
             self._arrived = False
+
+    def _snap(self, pts: np.ndarray, trav: np.ndarray, *, within: float = 1.0) -> np.ndarray | None:
+        """``pts`` ((M, 2) metres) with each point off the traversable cells moved to the centre of
+        the nearest traversable cell; None if one is off the grid or farther than ``within``."""
+        m = self.map
+        iy, ix, ok = m.cell(pts)
+        if not np.all(ok):
+            return None
+        off = np.flatnonzero(~trav[iy, ix])
+        if not len(off):
+            return pts
+        cells = np.argwhere(trav)
+        if not len(cells):
+            return None
+        centres = np.stack([m.xc[cells[:, 1]], m.yc[cells[:, 0]]], axis=1)
+        out = pts.copy()
+        for i in off.tolist():
+            d = np.hypot(*(centres - pts[i]).T)
+            k = int(np.argmin(d))
+            if d[k] > within:
+                return None
+            out[i] = centres[k]
+        return out
 
     def _relocations(
         self, base: np.ndarray, cand: np.ndarray, masks: dict[float, np.ndarray], values: np.ndarray, block: np.ndarray, trav: np.ndarray, sep: float, reach: list[np.ndarray], left: int

@@ -482,6 +482,38 @@ def test_the_plan_takes_a_relocation_when_the_search_offers_nothing_better(monke
     assert moved.sum() == 1 and (moved[0] or moved[1]), opt.targets
 
 
+def test_a_target_whose_cell_stopped_being_traversable_is_still_relocated_from_beside_it(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A wall seen near a target can make its cell untraversable; the relocations then start from the
+    nearest traversable cell (they were skipped for the rest of the run)."""
+    opt, x, p = _huddle()
+    opt.targets = x.copy()
+    opt._sweeping = False
+    trav = np.array(p["trav"], dtype=bool)
+    iy, ix, _ = opt.map.cell(x[2][None])
+    trav[iy[0], ix[0]] = False  # the lone robot's target cell
+    monkeypatch.setattr(opt, "_traversable", lambda x: trav)
+    monkeypatch.setattr(opt, "_place", lambda cand, masks, values, block, trav, sep, starts, *a, **k: [opt.targets.copy() for _ in starts])
+    opt._plan(x, opt.mission.separation, step=200)
+    moved = np.hypot(*(opt.targets - x).T) > 1.0
+    assert moved.sum() == 1 and (moved[0] or moved[1]), opt.targets
+
+
+def test_snap_moves_only_points_off_the_traversable_cells_and_not_far() -> None:
+    opt, x, p = _huddle()
+    m = opt.map
+    trav = np.array(p["trav"], dtype=bool)
+    iy, ix, _ = m.cell(x[2][None])
+    trav[iy[0], ix[0]] = False
+    got = opt._snap(x, trav)
+    assert got is not None and np.array_equal(got[:2], x[:2])
+    gy, gx, _ = m.cell(got[2][None])
+    assert trav[gy[0], gx[0]] and np.hypot(*(got[2] - x[2])) <= m.h * 1.5
+    trav[:] = False
+    trav[0, 0] = True  # the only traversable cell, far from every point
+    assert opt._snap(x, trav) is None
+    assert opt._snap(np.array([[-5.0, 5.0]]), np.ones_like(trav)) is None  # off the grid
+
+
 def test_the_journey_is_summed_robot_by_robot_as_each_arrives() -> None:
     """Each travelling robot adds its target's view when it arrives; until then it sees half its share of now."""
     # One robot travelling: T steps halfway between now and what the staying robots see.
