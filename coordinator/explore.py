@@ -81,7 +81,9 @@ arrived, and every 16 steps while nothing changes, every 8 during the sweep):
    configuration are compared by the coverage they give summed over the steps
    left in the mission, (E + (left - T) * J_hat - c_travel * path) / left,
    with T the geodesic travel time of the slowest robot that travels (a robot
-   off the traversable set starts from the nearest traversable cell) and E the
+   off the traversable set starts from the nearest traversable cell; the
+   option's places matched to the robots as they will be, see the end of this
+   step) and E the
    coverage summed over the journey, robot by robot (``_en_route``): the
    robots staying within 1 m of their place keep their view, each travelling
    robot adds its target's view (known cells) when it arrives, and until then
@@ -819,6 +821,9 @@ class Explorer:
             # A journey pays only if it arrives early enough for the gain to outweigh what is
             # left behind.
             d, di = self._travel(x, t, reach, detour=True)
+            # Weighed as it will be driven: its places matched to the robots as _assign will.
+            t = t[self._matching(d, t, values, block)]
+            d, di = self._travel(x, t, reach, detour=True)
             stay = [i for i in range(len(x)) if np.min(np.where(self.ranges == self.ranges[i], d[i], np.inf)) <= _STAY]
             views = self._at(t, block)[1]
             after = self._covered(views, values)
@@ -1277,6 +1282,18 @@ class Explorer:
         fields = [_geodesic(trav, (int(ty[j]), int(tx[j]))) for j in range(M)]
         ry, rx, _ = m.cell(x)
         cost = np.array([[fields[j][ry[i], rx[i]] if np.isfinite(fields[j][ry[i], rx[i]]) else 1e6 + np.hypot(*(x[i] - targets[j])) for j in range(M)] for i in range(M)])
+        perm = self._matching(cost, targets, values, block)
+        self._fields = [fields[perm[i]] for i in range(M)]
+        self._best_d = np.full(M, np.inf)
+        # The stall counters survive re-plans (a plan every 8 steps must not hide a stuck robot).
+        return targets[perm].copy()
+
+    def _matching(self, cost: np.ndarray, targets: np.ndarray, values: np.ndarray | None = None, block: np.ndarray | None = None) -> np.ndarray:
+        """Robot i's target is targets[perm[i]]: robots of equal range swap while that shortens the
+        summed journey (``cost[i, j]``: robot i to target j, metres; inf counts as 1e6); with
+        ``values`` and ``block``, robots of different ranges then swap too (:meth:`_swap_ranges`)."""
+        M = len(self.ids)
+        cost = np.where(np.isfinite(cost), cost, 1e6)
         perm = np.arange(M)
         improved = True
         while improved:  # pairwise swaps among equal ranges until none helps
@@ -1285,17 +1302,12 @@ class Explorer:
                 for b in range(a + 1, M):
                     if self.ranges[a] != self.ranges[b]:
                         continue
-                    now = cost[a, perm[a]] + cost[b, perm[b]]
-                    swap = cost[a, perm[b]] + cost[b, perm[a]]
-                    if swap < now - 1e-9:
+                    if cost[a, perm[b]] + cost[b, perm[a]] < cost[a, perm[a]] + cost[b, perm[b]] - 1e-9:
                         perm[a], perm[b] = perm[b], perm[a]
                         improved = True
         if values is not None and block is not None and len(set(self.ranges.tolist())) > 1:
             perm = self._swap_ranges(targets, cost, perm, values, block)
-        self._fields = [fields[perm[i]] for i in range(M)]
-        self._best_d = np.full(M, np.inf)
-        # The stall counters survive re-plans (a plan every 8 steps must not hide a stuck robot).
-        return targets[perm].copy()
+        return perm
 
     def _swap_ranges(self, targets: np.ndarray, cost: np.ndarray, perm: np.ndarray, values: np.ndarray, block: np.ndarray) -> np.ndarray:
         """Pairwise swaps between robots of different ranges that shorten the longest journey

@@ -514,6 +514,23 @@ def test_snap_moves_only_points_off_the_traversable_cells_and_not_far() -> None:
     assert opt._snap(np.array([[-5.0, 5.0]]), np.ones_like(trav)) is None  # off the grid
 
 
+def test_a_placement_is_weighed_with_its_places_matched_to_the_robots_as_they_will_be_driven(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The search labels places by range; _assign then matches them to the robots (ranges swap when that
+    costs no coverage). An option is weighed as matched: its places as the search labelled them mean 13 m
+    journeys, which 60 steps before the end do not pay; matched, one robot moves 4 m and the others stay."""
+    opt, x, _ = _huddle()  # ranges 2, 2 (side by side at (5, 5) and (5.8, 5)) and 2.5 (alone at (15, 15))
+    opt.targets = x.copy()
+    opt._sweeping = False
+    labelled = np.array([[15.0, 15.0], [5.0, 5.0], [10.0, 5.0]])  # the 2.5 m robot sent 11 m to the west
+    monkeypatch.setattr(opt, "_place", lambda cand, masks, values, block, trav, sep, starts, *a, **k: [labelled.copy() for _ in starts])
+    monkeypatch.setattr(opt, "_relocations", lambda *a, **k: [])
+    opt._best_x = None
+    opt._plan(x, opt.mission.separation, step=opt.horizon - 60)
+    travel = np.hypot(*(opt.targets - x).T)
+    assert np.max(travel) < 5.0 and np.sum(travel > 1.0) == 1, opt.targets
+    assert np.allclose(opt.targets[2], [15.0, 15.0])
+
+
 def test_the_journey_is_summed_robot_by_robot_as_each_arrives() -> None:
     """Each travelling robot adds its target's view when it arrives; until then it sees half its share of now."""
     # One robot travelling: T steps halfway between now and what the staying robots see.
