@@ -95,8 +95,8 @@ arrived, and every 16 steps while nothing changes, every 8 during the sweep):
    on while the search offered 0.99.)
    Besides the starts' placements, the options include relocations of the
    current targets (a target whose cell is no longer traversable starts from
-   the nearest traversable cell, as do the starts): one robot moved to a candidate, or two robots of different
-   ranges trading places, the move with the highest ((left - T) * (gain -
+   the nearest traversable cell, as do the starts): one robot moved to a
+   candidate, or two robots of different ranges trading places, the move with the highest ((left - T) * (gain -
    here) - T * here / 2) / left (T the travel in steps from where the robots
    are, gain what the moved robots see there and here what they see at their
    targets, counting only what no other robot sees), then pattern moves of
