@@ -87,7 +87,10 @@ arrived, and every 16 steps while nothing changes, every 8 during the sweep):
    coverage summed over the journey, robot by robot (``_en_route``): the
    robots staying within 1 m of their place keep their view, each travelling
    robot adds its target's view (known cells) when it arrives, and until then
-   sees half its share of what the team sees now. A journey that cannot pay
+   sees ``en_route_share`` = 3/4 of its share of what the team sees now (it
+   was 1/2, and on 52 journeys of the tuning maps the team's mean J on the way
+   was higher than that predicted in 47, by 23% at the median; see the README).
+   A journey that cannot pay
    back before the end is not started, and a plan that did not pay off is
    undone. (Counting the team at half its view until the slowest robot
    arrived turned down journeys in which all but one robot arrive early: on
@@ -469,6 +472,7 @@ class Explorer:
         self.dead = np.zeros_like(self.map.seen)
         self.w = 1.0
         self.travel_cost = 4e-4  # J given up per metre of travel, when choosing between placements
+        self.en_route_share = 0.75  # what a travelling robot still sees of its share of the team's view, until it arrives
         self.wall_value = 0.5  # a wall cell is about half free space
         self.wall_lines = False  # rays stop in a wall cell only behind its walls (LearnedMap.blocking); off: in any wall cell
         self.swap_loss = 0.005  # fraction of a placement's value a swap between ranges may give up for shorter journeys
@@ -816,7 +820,7 @@ class Explorer:
             if not np.all(m.cell(t)[2]):
                 return -np.inf
             # While travelling: robots within _STAY of their target keep their view; each of
-            # the others adds its target's view when it arrives, and until then sees half its
+            # the others adds its target's view when it arrives, and until then sees en_route_share of its
             # share of what the team sees now (known cells; _en_route).
             # A journey pays only if it arrives early enough for the gain to outweigh what is
             # left behind.
@@ -839,7 +843,7 @@ class Explorer:
                 seen.append(float(known[cov].sum()))
             T = float(arrive[order[-1]]) if len(order) else 0.0
             # The journey's length breaks ties (mirror placements), once over the mission, not per step.
-            return (_en_route(now, arrive[order], np.array(seen)) + (left - T) * after - lam * float(np.sum(di))) / left
+            return (_en_route(now, arrive[order], np.array(seen), self.en_route_share) + (left - T) * after - lam * float(np.sum(di))) / left
 
         # Every start's placement is an option: the placement search alone cannot weigh a
         # better placement against the journey to it.
@@ -1430,23 +1434,23 @@ class Explorer:
         return out
 
 
-def _en_route(now: float, arrive: np.ndarray, seen: np.ndarray) -> float:
+def _en_route(now: float, arrive: np.ndarray, seen: np.ndarray, share: float) -> float:
     """Coverage (cells x steps) summed over a journey, until the last robot arrives.
 
     ``arrive``: the steps at which the travelling robots arrive, ascending;
     ``seen[n]``: what the team sees once the first n of them have arrived (those
     that stay where they are counted from the start), so ``seen[0]`` is what the
-    staying robots see. Until a robot arrives it still sees about half of its
+    staying robots see. Until a robot arrives it still sees ``share`` of its
     share of ``now``, what the whole team sees at the start: the travelling
-    robots' share, now - seen[0], halved, split evenly among them. With one
-    robot travelling this is T * (now + seen[0]) / 2.
+    robots' share, now - seen[0], times ``share``, split evenly among them.
+    With one robot travelling and share 1/2 this is T * (now + seen[0]) / 2.
     """
     n = len(arrive)
     if n == 0:
         return 0.0
-    lost = 0.5 * max(0.0, now - float(seen[0]))
+    kept = share * max(0.0, now - float(seen[0]))
     steps = np.diff(np.concatenate([[0.0], arrive]))
-    return float(np.sum(steps * (seen[:n] + lost * (n - np.arange(n)) / n)))
+    return float(np.sum(steps * (seen[:n] + kept * (n - np.arange(n)) / n)))
 
 
 def _components(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

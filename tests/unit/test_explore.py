@@ -532,14 +532,16 @@ def test_a_placement_is_weighed_with_its_places_matched_to_the_robots_as_they_wi
 
 
 def test_the_journey_is_summed_robot_by_robot_as_each_arrives() -> None:
-    """Each travelling robot adds its target's view when it arrives; until then it sees half its share of now."""
-    # One robot travelling: T steps halfway between now and what the staying robots see.
-    assert explore._en_route(10.0, np.array([20.0]), np.array([4.0, 9.0])) == pytest.approx(20 * (10.0 + 4.0) / 2)
+    """Each travelling robot adds its target's view when it arrives; until then it sees ``share`` of its share of now."""
+    # One robot travelling, share 1/2: T steps halfway between now and what the staying robots see.
+    assert explore._en_route(10.0, np.array([20.0]), np.array([4.0, 9.0]), 0.5) == pytest.approx(20 * (10.0 + 4.0) / 2)
+    # Share 3/4: three quarters of the way from what the staying robots see to now.
+    assert explore._en_route(10.0, np.array([20.0]), np.array([4.0, 9.0]), 0.75) == pytest.approx(20 * (4.0 + 0.75 * 6.0))
     # Two of three arrive at step 5, the third at 40: 5 steps at 4 + 3 (all three's half share of 6),
     # 0 steps between the two arrivals, 35 steps at 8 + 1 (the last one's third of the half share).
-    got = explore._en_route(10.0, np.array([5.0, 5.0, 40.0]), np.array([4.0, 6.0, 8.0, 12.0]))
+    got = explore._en_route(10.0, np.array([5.0, 5.0, 40.0]), np.array([4.0, 6.0, 8.0, 12.0]), 0.5)
     assert got == pytest.approx(5 * 7.0 + 0 * (6.0 + 2.0) + 35 * 9.0)
-    assert explore._en_route(10.0, np.zeros(0), np.array([10.0])) == 0.0
+    assert explore._en_route(10.0, np.zeros(0), np.array([10.0]), 0.75) == 0.0
 
 
 def test_a_journey_that_pays_robot_by_robot_is_taken_though_the_slowest_arrives_late(monkeypatch: pytest.MonkeyPatch) -> None:
@@ -554,10 +556,27 @@ def test_a_journey_that_pays_robot_by_robot_is_taken_though_the_slowest_arrives_
     monkeypatch.setattr(opt, "_relocations", lambda *a, **k: [])
     opt._plan(x, opt.mission.separation, step=opt.horizon - 40)
     np.testing.assert_allclose(opt.targets, offered)
-    # With 15 steps left the slowest robot could not arrive in time to pay for leaving: the team stays.
+    # With 12 steps left the slowest robot could not arrive in time to pay for leaving: the team stays.
     opt.targets = x.copy()
-    opt._plan(x, opt.mission.separation, step=opt.horizon - 15)
+    opt._plan(x, opt.mission.separation, step=opt.horizon - 12)
     np.testing.assert_allclose(opt.targets, x)
+
+
+def test_what_a_robot_sees_on_its_way_decides_whether_a_short_journey_pays(monkeypatch: pytest.MonkeyPatch) -> None:
+    """15 steps before the end, the journey of the test above pays if a travelling robot keeps 3/4 of its share
+    of the team's view on the way (the default, closer to what the teams of the tuning maps saw), not if 1/2."""
+    x = np.array([[5.0, 5.0], [5.8, 5.0], [5.4, 5.6]])
+    offered = np.array([[5.0, 5.0], [8.5, 5.0], [5.4, 15.0]])
+    for share, goes in ((0.5, False), (0.75, True)):
+        opt, _, _ = _huddle()
+        assert opt.en_route_share == 0.75
+        opt.en_route_share = share
+        opt.targets = x.copy()
+        opt._sweeping = False
+        monkeypatch.setattr(opt, "_place", lambda cand, masks, values, block, trav, sep, starts, *a, **k: [offered.copy() for _ in starts])
+        monkeypatch.setattr(opt, "_relocations", lambda *a, **k: [])
+        opt._plan(x, opt.mission.separation, step=opt.horizon - 15)
+        np.testing.assert_allclose(opt.targets, offered if goes else x)
 
 
 def test_a_relocation_swaps_robots_of_different_ranges_when_the_longer_range_is_wasted_in_a_corner() -> None:
