@@ -149,3 +149,41 @@ def test_the_zenoh_bus_is_one_a_peer_agent_may_reopen_and_the_memory_bus_is_not(
 
     assert issubclass(ZenohBus, Reopenable)
     assert not issubclass(MemoryBus, Reopenable)
+
+
+def test_a_done_event_arriving_after_its_robots_token_went_is_still_recorded(tmp_path) -> None:
+    """The run is over once the coordinator and every robot still alive said done; a robot's token can go
+    before its done event arrives (tokens and messages are not ordered against each other, as in a replay),
+    and the recorder stopped at once, losing that event. It now records for LINGER_S more."""
+    import threading
+
+    import msgpack
+
+    from logs.reader import read_recording
+    from logs.recorder import LINGER_S, Recorder
+    from transport.messages import Event
+
+    bus = MemoryBus()
+    rec = Recorder(bus, tmp_path / "r.mcap", run="run1", until_done=2)
+    t = threading.Thread(target=rec.run)
+    tokens = {rid: bus.declare_token(keys.alive("run1", "robot", rid)) for rid in ("r1", "r2")}
+
+    def done(source: str) -> None:
+        bus.publish(keys.event("run1", source), Event(kind="done", source=source, detail="", t_ns=1).to_msgpack())
+
+    t.start()
+    try:
+        time.sleep(0.3)
+        done("r1")
+        done("coordinator")
+        tokens["r2"].close()  # r2 is gone before its done event: nobody alive is left to wait for
+        time.sleep(0.2 * LINGER_S)
+        done("r2")
+        t.join(5.0)
+        assert not t.is_alive(), "the recorder did not stop once the run was over"
+    finally:
+        rec.stop()
+        t.join(5.0)
+        tokens["r1"].close()
+    sources = [msgpack.unpackb(m.data)["source"] for m in read_recording(tmp_path / "r.mcap").messages if "/event/" in m.topic]
+    assert "r2" in sources, sources
