@@ -79,35 +79,32 @@ arrived, and every 16 steps while nothing changes, every 8 during the sweep):
    Targets keep ``separation`` + 0.05 m apart.
 4. Choice: every start's placement, the old targets and the best measured
    configuration are compared by the coverage they give summed over the steps
-   left in the mission, (E + (left - T) * J_hat - c_travel * path) / left,
-   with T the geodesic travel time of the slowest robot that travels (a robot
-   off the traversable set starts from the nearest traversable cell; the
-   option's places matched to the robots as they will be, see the end of this
-   step) and E the
-   coverage summed over the journey, robot by robot (``_en_route``): the
+   left in the mission, (E + (left - T) * J_hat - c_travel * path) / left, with
+   T the geodesic travel time of the slowest robot that travels (a robot off
+   the traversable set starts from the nearest traversable cell; the option's
+   places matched to the robots as they will be, see the end of this step) and
+   E the coverage summed over the journey, robot by robot (``_en_route``): the
    robots staying within 1 m of their place keep their view, each travelling
    robot adds its target's view (known cells) when it arrives, and until then
-   sees ``en_route_share`` = 3/4 of its share of what the team sees now (it
-   was 1/2, and on 52 journeys of the tuning maps the team's mean J on the way
-   was higher than that predicted in 47, by 23% at the median; see the README).
-   A journey that cannot pay
-   back before the end is not started, and a plan that did not pay off is
-   undone. (Counting the team at half its view until the slowest robot
-   arrived turned down journeys in which all but one robot arrive early: on
-   hall8 of the tuning set the team stood at 0.96 of its oracle from step 170
-   on while the search offered 0.99.)
-   Besides the starts' placements, the options include relocations of the
-   current targets (a target whose cell is no longer traversable starts from
-   the nearest traversable cell, as do the starts): one robot moved to a
-   candidate, or two robots of different ranges trading places, the move with the highest ((left - T) * (gain -
-   here) - T * here / 2) / left (T the travel in steps from where the robots
-   are, gain what the moved robots see there and here what they see at their
-   targets, counting only what no other robot sees), then pattern moves of
-   every robot (as for the placements), then one more such move on top. On a
-   map completed late
-   the search's best placement can need a robot to travel 20 m, which never
-   pays; moving one robot does (office1 of the tuning set: 0.86 to 0.90 of
-   0.90 at step 300).
+   sees ``en_route_share`` = 3/4 of its share of what the team sees now (it was
+   1/2, and on 52 journeys of the tuning maps the team's mean J on the way was
+   higher than that predicted in 47, by 23% at the median; see the README). A
+   journey that cannot pay back before the end is not started, and a plan that
+   did not pay off is undone. (Counting the team at half its view until the
+   slowest robot arrived turned down journeys in which all but one robot arrive
+   early: on hall8 of the tuning set the team stood at 0.96 of its oracle from
+   step 170 on while the search offered 0.99.) Besides the starts' placements,
+   the options include relocations of the current targets (a target whose cell
+   is no longer traversable starts from the nearest traversable cell, as do the
+   starts): one robot moved to a candidate, or two robots of different ranges
+   trading places, the move with the highest ((left - T) * (gain - here) - T *
+   here / 2) / left (T the travel in steps from where the robots are, gain what
+   the moved robots see there and here what they see at their targets, counting
+   only what no other robot sees), then pattern moves of every robot (as for
+   the placements), then one more such move on top. On a map completed late the
+   search's best placement can need a robot to travel 20 m, which never pays;
+   moving one robot does (office1 of the tuning set: 0.86 to 0.90 of 0.90 at
+   step 300).
    The choice replaces the old targets only if higher by 1% (no thrashing);
    robots of equal range are then matched to targets by pairwise swaps that
    shorten the summed path, and robots of different ranges swap when that
@@ -824,10 +821,11 @@ class Explorer:
             # share of what the team sees now (known cells; _en_route).
             # A journey pays only if it arrives early enough for the gain to outweigh what is
             # left behind.
-            d, di = self._travel(x, t, reach, detour=True)
+            d, _ = self._travel(x, t, reach, detour=True)
             # Weighed as it will be driven: its places matched to the robots as _assign will.
-            t = t[self._matching(d, t, values, block)]
-            d, di = self._travel(x, t, reach, detour=True)
+            perm = self._matching(d, t, values, block)
+            t, d = t[perm], d[:, perm]
+            di = self._shortest(d)
             stay = [i for i in range(len(x)) if np.min(np.where(self.ranges == self.ranges[i], d[i], np.inf)) <= _STAY]
             views = self._at(t, block)[1]
             after = self._covered(views, values)
@@ -1055,9 +1053,12 @@ class Explorer:
         d = np.array([[reach[i][ty[j], tx[j]] for j in range(len(t))] for i in range(len(x))])
         if detour:
             d = np.where(np.isfinite(d), d, 1.5 * np.hypot(*(x[:, None, :] - t[None, :, :]).transpose(2, 0, 1)))
+        return d, self._shortest(d)
+
+    def _shortest(self, d: np.ndarray) -> np.ndarray:
+        """di[j]: the shortest journey d[i, j] over the robots i of target j's range (:meth:`_travel`)."""
         same = self.ranges[:, None] == self.ranges[None, :]
-        di = np.array([np.min(np.where(same[:, j], d[:, j], np.inf)) for j in range(len(t))])
-        return d, di
+        return np.array([np.min(np.where(same[:, j], d[:, j], np.inf)) for j in range(d.shape[1])])
 
     def _explorers(self, x: np.ndarray, trav: np.ndarray, reach: list[np.ndarray], left: int, robots: set[int], seen_by: np.ndarray | None = None) -> dict[int, np.ndarray]:
         """Robots sent to the frontier: robot index -> the point it heads for.
