@@ -36,7 +36,6 @@ __all__ = ["Recorder", "schema_for_key", "PROFILE", "LIVELINESS_SCHEMA"]
 PROFILE = "swarm-coverage"
 CHUNK_SIZE = 64 * 1024
 FLUSH_S = 0.5  # seconds between forced chunk ends
-LINGER_S = 0.5  # seconds the recorder goes on recording once the run is over: a robot's token can go before its done event arrives
 LIVELINESS_SCHEMA = {
     "$schema": "https://json-schema.org/draft/2020-12/schema",
     "title": "swarm.Liveliness",
@@ -101,7 +100,7 @@ class Recorder:
         self.path = Path(path)
         self.run_id = run
         self.metadata = metadata or {}
-        self.until_done = until_done  # stop LINGER_S after the coordinator's and this many robots' done events
+        self.until_done = until_done  # stop after the coordinator's and this many robots' done events
         self.clock = clock or SystemClock()
         self.inbox = Inbox(limit=None)  # every message is recorded: dropping any would defeat the recording
         self.count = 0
@@ -181,11 +180,8 @@ class Recorder:
             )
             last_flush = started = time.monotonic()
             heard = False  # anything of the run other than our own messages
-            over_at: float | None = None  # when the run was seen to be over
             while not (self._signalled or self._stop.is_set()):
-                if over_at is not None and time.monotonic() - over_at >= LINGER_S:
-                    break
-                item = self.inbox.get(0.05 if over_at is not None else 0.2)
+                item = self.inbox.get(0.2)
                 if item is not None and not item[1][0].endswith("/recorder"):
                     heard = True
                 if not heard and self.say is not None and time.monotonic() - started >= self.quiet_after:
@@ -208,8 +204,8 @@ class Recorder:
                     parsed = keys.parse_alive(key)
                     if parsed and parsed[0] == "robot" and parsed[1]:
                         (live_robots.add if value else live_robots.discard)(parsed[1])
-                    if over_at is None and self._finished(coordinator_done, done_robots, live_robots):
-                        over_at = time.monotonic()
+                    if self._finished(coordinator_done, done_robots, live_robots):
+                        break
                     continue
                 self._write(key, value, recv_ns)
                 if self.until_done is not None and schema_for_key(key) == "event":
@@ -224,8 +220,8 @@ class Recorder:
                                 break
                         elif ev.source != "recorder":
                             done_robots.add(ev.source)
-                    if over_at is None and self._finished(coordinator_done, done_robots, live_robots):
-                        over_at = time.monotonic()
+                    if self._finished(coordinator_done, done_robots, live_robots):
+                        break
         except KeyboardInterrupt:
             pass
         finally:
