@@ -322,6 +322,7 @@ def publish(
     run_id: str | None = None,
     sleep: Callable[[float], None] = time.sleep,
     liveliness: dict[str, int] | None = None,
+    hold: Callable[[], None] | None = None,
 ) -> int:
     """Re-publish recorded messages in file order; returns how many messages were sent.
 
@@ -330,6 +331,11 @@ def publish(
     start_s/end_s: window in seconds from the first message.
     run_id: replace the run id (second key chunk) so the replay runs in its own namespace.
     liveliness: if given, counts the liveliness changes put back (``"up"``, ``"down"``).
+    hold: called after the last message, while the replayed tokens are still
+    declared: a receiver that stops once every robot alive said "done" (the
+    recorder's ``--until-done``) would otherwise see a token go before that
+    robot's "done" arrived (tokens and messages are not ordered against each
+    other) and stop without it.
 
     Recorded liveliness changes come back as liveliness tokens declared and
     undeclared at their recorded times (all still declared are undeclared at
@@ -368,6 +374,8 @@ def publish(
                 continue
             bus.publish(key, m.data)
             sent += 1
+        if hold is not None:
+            hold()
     finally:
         for token in tokens.values():
             token.close()

@@ -99,9 +99,12 @@ def replay_main(
             wait_for_roles(bus, target_run, roles, 60.0, who="replay")
             t0 = time.perf_counter()
             alive: dict[str, int] = {}
-            n = replay.publish(rec, bus, rate=rate, topics=topics or (), start_s=start, end_s=end, run_id=run_id, liveliness=alive)
-            for role in roles:  # let what is still queued reach them before the session closes
-                wait_for_departure(bus, target_run, role, 10.0)
+
+            def hold() -> None:  # let what is still queued reach them before the tokens go and the session closes
+                for role in roles:
+                    wait_for_departure(bus, target_run, role, 10.0)
+
+            n = replay.publish(rec, bus, rate=rate, topics=topics or (), start_s=start, end_s=end, run_id=run_id, liveliness=alive, hold=hold)
         print(f"published {n} messages in {time.perf_counter() - t0:.2f} s, and {alive['up']} liveliness tokens ({alive['down']} withdrawn as recorded)")
     return 0
 
