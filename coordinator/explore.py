@@ -56,8 +56,9 @@ arrived, and every 16 steps while nothing changes, every 8 during the sweep):
    over the frontiers; a robot keeps its stand point while it is still the
    best, goes on when it gets there, and holds if no stand point would show
    it 0.5% of A that nobody has seen. The sweep ends when less than 1% of A is
-   unseen or less than 3% of A is live, when it saw less than 2% of A more
-   in 24 steps, when no robot has a stand point worth going to, once (from
+   unseen or less than 3% of A is live, when it saw less than 1% of A more
+   in 24 steps (a team travelling down a corridor to the rooms beyond sees
+   1-2%), when no robot has a stand point worth going to, once (from
    10% of the mission on) the team could not reach the placement on what it
    has seen (greedy, below) before 38% of the mission (``sweep_arrive``),
    or at 30% of the mission (``sweep_budget``), whichever comes first. There is no
@@ -485,7 +486,7 @@ class Explorer:
         self.sweep_min = 0.005  # fraction of A a stand point must newly see to be worth going to
         self.sweep_left = 0.03  # the sweep is over once the live unknown space is less than this fraction of A
         self.sweep_window = 24  # steps over which the sweep must have seen sweep_rate * A more to go on
-        self.sweep_rate = 0.02
+        self.sweep_rate = 0.01  # 0.02 ended office1's sweep (tuning set, noisy) at step 56 with 18% of A seen
         self._seen_log: list[tuple[int, float]] = []
         self.sweep_share = 0.25  # what a cell another robot will see is still worth to the next (it may not)
         self._sweeping = True

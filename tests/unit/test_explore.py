@@ -410,6 +410,18 @@ def test_the_sweep_ends_when_the_placement_could_no_longer_be_reached_in_time() 
     assert not opt._sweeping
 
 
+@pytest.mark.parametrize(("new", "goes_on"), [(0.015, True), (0.005, False)])
+def test_a_sweep_seeing_little_while_it_travels_goes_on_and_one_seeing_nothing_ends(new: float, goes_on: bool) -> None:
+    """A team in a corridor sees little new while it travels to the rooms beyond (office1 of the
+    tuning set with noise: 1.7% of the area in 24 steps, at 18% seen): not a sweep that stopped paying."""
+    opt, x = _two_doors()
+    opt.sweep_budget = opt.sweep_arrive = 1.0  # only the rate rule can end it
+    step = 40
+    opt._seen_log.append((step - opt.sweep_window, opt.map.seen_area - new * opt.mission.free_area))
+    opt._plan(x, opt.mission.separation, step=step)
+    assert opt._sweeping is goes_on
+
+
 def test_a_team_formed_during_the_sweep_sweeps_on_from_the_learned_map() -> None:
     opt, x = _two_doors()
     opt._plan(x, opt.mission.separation, step=0)
