@@ -1059,7 +1059,7 @@ class Explorer:
     def _shortest(self, d: np.ndarray) -> np.ndarray:
         """di[j]: the shortest journey d[i, j] over the robots i of target j's range (:meth:`_travel`)."""
         same = self.ranges[:, None] == self.ranges[None, :]
-        return np.array([np.min(np.where(same[:, j], d[:, j], np.inf)) for j in range(d.shape[1])])
+        return np.min(np.where(same, d, np.inf), axis=0)
 
     def _explorers(self, x: np.ndarray, trav: np.ndarray, reach: list[np.ndarray], left: int, robots: set[int], seen_by: np.ndarray | None = None) -> dict[int, np.ndarray]:
         """Robots sent to the frontier: robot index -> the point it heads for.
