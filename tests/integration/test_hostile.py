@@ -50,7 +50,7 @@ def test_hostile_messages_are_dropped_counted_recorded_and_do_not_corrupt_the_ru
             for key, payloads in hostile.items():
                 for payload in payloads:
                     bus.publish(key, payload)
-        summary = swarm.wait()
+            summary = swarm.wait()  # the session stays open: closed at once, it can drop what is still queued
     # The run was not corrupted: exactly the J sequence of an undisturbed run, and the
     # positions are each robot's own (r2's state on r1's key is not r2's pose).
     sim = simulate(load_scenario("convex").replace(iterations=iterations, seed=1))
@@ -97,7 +97,7 @@ def test_forged_sources_list_typed_types_and_negative_clocks_do_not_end_the_run(
             # Step 0 is long past: the coordinator drops it as late, the recorder must still write it.
             # (A well-formed state for the next step on r4's key would be r4's, in the clear: see --secure.)
             bus.publish(keys.robot_state(run, "r4"), _state("r4", 0, t_ns=-1))
-        summary = swarm.wait()
+            summary = swarm.wait()  # the session stays open: closed at once, it can drop what is still queued
     assert summary["J"] == simulate(load_scenario("convex").replace(iterations=iterations, seed=1)).J
     assert summary["faults"] == [] and summary["malformed_recorded"].get("spoofed_key") == 3  # the forged coordinator events
     rec = read_recording(swarm.mcap_path)  # whole, and with every message the attacker sent
@@ -122,7 +122,7 @@ def test_a_flood_of_far_future_states_is_dropped_counted_and_not_buffered(swarm_
             wait_for_roles(bus, run, ["coordinator", "recorder"], 30.0, who="test")
             for i in range(flood):
                 bus.publish(keys.robot_state(run, "r1"), _state("r1", iterations + STEPS_AHEAD + i, polygon=polygon))
-        summary = swarm.wait()
+            summary = swarm.wait()  # the session stays open: closed at once, it can drop what is still queued
     assert summary["J"] == simulate(load_scenario("convex").replace(iterations=iterations, seed=1)).J
     assert summary["dropped"].get("too_far_ahead") == flood
     assert summary["messages"]["robot_state"] == 4 * iterations + flood  # every one recorded, nothing genuine lost
